@@ -1,0 +1,116 @@
+// arcloopd: the real-time daemon. Usage: arcloopd --config config/cell.yaml
+// Exit codes: 0 clean stop (SIGINT/SIGTERM), 2 bad command line or config, 1 other failure.
+#include <pthread.h>
+#include <signal.h>
+
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <memory>
+#include <string>
+
+#include "arcloop/embedded_python.h"
+#include "arcloop/log.h"
+#include "arcloop/version.h"
+#include "arcloop/zenoh_bus.h"
+#include "cell_config.h"
+#include "daemon.h"
+
+namespace {
+
+constexpr const char* kUsage =
+    "usage: arcloopd --config CELL.yaml [--log-level debug|info|warning|error]\n"
+    "       arcloopd --version | --help\n"
+    "\n"
+    "The arcloop real-time daemon: joins the cell's Zenoh network, declares\n"
+    "arcloop/<cell>/alive/daemon and answers arcloop/<cell>/daemon/status.\n"
+    "Stops cleanly on SIGINT/SIGTERM. Exit 2 on a bad command line or config.\n";
+
+struct Args {
+  std::string config;
+  std::string log_level = "info";
+};
+
+int UsageError(const std::string& msg) {
+  std::fprintf(stderr, "arcloopd: error: %s\n%s", msg.c_str(), kUsage);
+  return 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Args args;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto value = [&](const char* name) -> const char* {
+      if (i + 1 >= argc) return nullptr;
+      (void)name;
+      return argv[++i];
+    };
+    if (a == "--help" || a == "-h") {
+      std::fputs(kUsage, stdout);
+      return 0;
+    } else if (a == "--version") {
+      std::printf("arcloopd %s\n", arcloop::Version().c_str());
+      return 0;
+    } else if (a == "--config") {
+      const char* v = value("--config");
+      if (v == nullptr) return UsageError("--config needs a file");
+      args.config = v;
+    } else if (a.rfind("--config=", 0) == 0) {
+      args.config = a.substr(9);
+    } else if (a == "--log-level") {
+      const char* v = value("--log-level");
+      if (v == nullptr) return UsageError("--log-level needs a level");
+      args.log_level = v;
+    } else {
+      return UsageError("unknown argument '" + a + "'");
+    }
+  }
+  if (args.config.empty()) return UsageError("--config is required");
+  try {
+    arcloop::SetLogLevel(arcloop::ParseLogLevel(args.log_level));
+  } catch (const std::exception& e) {
+    return UsageError(e.what());
+  }
+  arcloop::SetLogName("arcloopd");
+
+  // Block the stop signals in every thread (threads inherit the mask), so that only
+  // sigwait below sees them: no handler runs on Zenoh's or Python's threads.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
+
+  int rc = 0;
+  try {
+    arcloop::EmbeddedPython python;
+    {
+      arcloop::daemon::CellConfig config;
+      try {
+        config = arcloop::daemon::LoadCellConfig(args.config);
+      } catch (const arcloop::daemon::ConfigError& e) {
+        std::fprintf(stderr, "arcloopd: error: %s\n", e.what());
+        return 2;
+      }
+      arcloop::Log(arcloop::LogLevel::kInfo, "arcloopd ", arcloop::Version(), " cell '", config.cell,
+                   "' config ", config.source, " (", config.digest.substr(0, 12), ")");
+      std::unique_ptr<arcloop::Bus> bus = arcloop::OpenZenohBus(config.zenoh);
+      {
+        arcloop::daemon::Daemon daemon(*bus, config);
+        arcloop::Log(arcloop::LogLevel::kInfo, "ready");
+        int sig = 0;
+        sigwait(&stop_signals, &sig);
+        arcloop::Log(arcloop::LogLevel::kInfo, "stopping on ", strsignal(sig));
+        daemon.Stop();
+      }
+      bus->Close();
+    }
+    arcloop::Log(arcloop::LogLevel::kInfo, "stopped");
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "arcloopd: error: %s\n", e.what());
+    rc = 1;
+  }
+  return rc;
+}

@@ -1,0 +1,1 @@
+"""One module per ``arcloop`` subcommand (see arcloop.cli.COMMANDS)."""

@@ -1,0 +1,122 @@
+"""Start, watch and stop the real daemon ``arcloopd`` as a subprocess.
+
+Used by the supervisor (``--cell twin`` starts its own daemon) and by tests. Readiness
+is the daemon's liveliness token ``arcloop/<cell>/alive/daemon`` seen from our own
+Zenoh session, not a sleep.
+"""
+from __future__ import annotations
+
+import logging
+import signal
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from .bus import Keys
+from .paths import daemon_executable
+
+log = logging.getLogger("arcloop.daemon")
+
+
+class DaemonError(RuntimeError):
+    pass
+
+
+def wait_for_token(session: Any, key: str, present: bool, timeout_s: float) -> bool:
+    """Waits until liveliness ``key`` is (present=True) or is not (False) alive."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        alive = any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5))
+        if alive == present:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.02)
+
+
+class DaemonProcess:
+    """``with DaemonProcess(config_path, cell, session) as d:`` runs arcloopd for the block."""
+
+    def __init__(self, config: str | Path, cell: str, session: Any, *, log_level: str = "info",
+                 ready_timeout_s: float = 20.0, stderr_path: str | Path | None = None,
+                 extra_args: list[str] | None = None) -> None:
+        self.config = Path(config)
+        self.keys = Keys(cell)
+        self.session = session
+        self.log_level = log_level
+        self.ready_timeout_s = ready_timeout_s
+        self.stderr_path = Path(stderr_path) if stderr_path else None
+        self.extra_args = extra_args or []
+        self.proc: subprocess.Popen | None = None
+        self._stderr_lines: list[str] = []
+        self._reader: threading.Thread | None = None
+
+    @property
+    def stderr_text(self) -> str:
+        return "".join(self._stderr_lines)
+
+    def start(self) -> "DaemonProcess":
+        cmd = [str(daemon_executable()), "--config", str(self.config), "--log-level", self.log_level,
+               *self.extra_args]
+        log.debug("starting %s", " ".join(cmd))
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, text=True)
+        self._reader = threading.Thread(target=self._read_stderr, daemon=True)
+        self._reader.start()
+        deadline = time.monotonic() + self.ready_timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                self._reader.join(2)
+                raise DaemonError(f"arcloopd exited with {self.proc.returncode} during start-up: "
+                                  f"{self.stderr_text.strip()}")
+            if wait_for_token(self.session, self.keys.alive("daemon"), True, 0.2):
+                return self
+        self.kill()
+        raise DaemonError(f"arcloopd did not declare {self.keys.alive('daemon')} within "
+                          f"{self.ready_timeout_s} s: {self.stderr_text.strip()}")
+
+    def _read_stderr(self) -> None:
+        assert self.proc is not None and self.proc.stderr is not None
+        sink = open(self.stderr_path, "a", encoding="utf-8") if self.stderr_path else None
+        try:
+            for line in self.proc.stderr:
+                self._stderr_lines.append(line)
+                if len(self._stderr_lines) > 2000:
+                    del self._stderr_lines[:1000]
+                if sink:
+                    sink.write(line)
+                    sink.flush()
+        finally:
+            if sink:
+                sink.close()
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        """SIGTERM, wait; SIGKILL if it does not stop in time. Returns the exit code."""
+        if self.proc is None:
+            return 0
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                log.error("arcloopd did not stop within %.1f s; killing it", timeout_s)
+                self.kill()
+        if self._reader:
+            self._reader.join(2)
+        return self.proc.returncode
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+
+    def __enter__(self) -> "DaemonProcess":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
