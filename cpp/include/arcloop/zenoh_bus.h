@@ -17,6 +17,7 @@ struct ZenohOptions {
   std::vector<std::string> listen;       ///< endpoints, e.g. "tcp/127.0.0.1:7447"
   std::vector<std::string> connect;      ///< endpoints to connect to
   bool multicast_scouting{false};        ///< UDP multicast discovery (off in tests)
+  int retry_max_ms{1000};                ///< longest wait between reconnection attempts (ms)
 };
 
 /// Opens a Zenoh session. Throws std::runtime_error with Zenoh's message on failure.

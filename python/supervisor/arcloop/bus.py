@@ -57,6 +57,11 @@ class Keys:
         return f"{self.root}/build/status"
 
 
+def reconnect_policy(retry_max_ms: int) -> dict:
+    """Retry a lost or not-yet-listening endpoint quickly (a restarted daemon is back in ms)."""
+    return {"period_init_ms": 50, "period_max_ms": retry_max_ms, "period_increase_factor": 1.5}
+
+
 def zenoh_config(z: ZenohConfig) -> Any:
     """A ``zenoh.Config`` for the ``zenoh:`` section (the C++ bus builds the same)."""
     import zenoh
@@ -66,6 +71,7 @@ def zenoh_config(z: ZenohConfig) -> Any:
     conf.insert_json5("listen/endpoints", json.dumps(z.listen))
     conf.insert_json5("connect/endpoints", json.dumps(z.connect))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(z.multicast_scouting))
+    conf.insert_json5("connect/retry", json.dumps(reconnect_policy(z.retry_max_ms)))
     return conf
 
 

@@ -24,6 +24,8 @@ class ZenohConfig:
     listen: list[str] = field(default_factory=list, doc="Endpoints to listen on, e.g. tcp/127.0.0.1:7447.")
     connect: list[str] = field(default_factory=list, doc="Endpoints to connect to (a router or a peer).")
     multicast_scouting: bool = field(False, doc="UDP multicast discovery; off for tests and isolated cells.")
+    retry_max_ms: int = field(1000, doc="Longest wait between attempts to (re)connect a connect endpoint (ms); "
+                              "the first retry is after 50 ms.", min=50)
 
     def validate(self) -> None:
         for name in ("listen", "connect"):

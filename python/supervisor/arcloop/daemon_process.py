@@ -25,15 +25,32 @@ class DaemonError(RuntimeError):
 
 
 def wait_for_token(session: Any, key: str, present: bool, timeout_s: float) -> bool:
-    """Waits until liveliness ``key`` is (present=True) or is not (False) alive."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        alive = any(r.ok is not None for r in session.liveliness().get(key, timeout=0.5))
-        if alive == present:
-            return True
-        if time.monotonic() >= deadline:
-            return False
-        time.sleep(0.02)
+    """Waits until liveliness ``key`` is (present=True) or is not (False) alive.
+
+    Watches with a liveliness subscriber (history on), so a change is seen as it happens.
+    """
+    import zenoh
+
+    sub = session.liveliness().declare_subscriber(key, zenoh.handlers.FifoChannel(64), history=True)
+    try:
+        alive = False
+        deadline = time.monotonic() + timeout_s
+        # History arrives right after declaration; an absent token sends nothing, so
+        # "not present" is decided after a short settling time with no PUT seen.
+        settle = time.monotonic() + 0.1
+        while True:
+            sample = sub.handler.try_recv()
+            while sample is not None:
+                alive = sample.kind == zenoh.SampleKind.PUT
+                sample = sub.handler.try_recv()
+            now = time.monotonic()
+            if alive == present and (present or now >= settle):
+                return True
+            if now >= deadline:
+                return False
+            time.sleep(0.005)
+    finally:
+        sub.undeclare()
 
 
 class DaemonProcess:
@@ -71,7 +88,7 @@ class DaemonProcess:
                 self._reader.join(2)
                 raise DaemonError(f"arcloopd exited with {self.proc.returncode} during start-up: "
                                   f"{self.stderr_text.strip()}")
-            if wait_for_token(self.session, self.keys.alive("daemon"), True, 0.2):
+            if wait_for_token(self.session, self.keys.alive("daemon"), True, 0.25):
                 return self
         self.kill()
         raise DaemonError(f"arcloopd did not declare {self.keys.alive('daemon')} within "

@@ -1,0 +1,64 @@
+"""The cell config schema (shared by the supervisor and the daemon) and the key builders."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from arcloop import schema
+from arcloop.bus import Keys
+from arcloop.config import CellConfig, ConfigError, load_cell_config
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def test_repository_cell_config_is_valid():
+    cfg = load_cell_config(REPO / "config" / "cell.yaml")
+    assert cfg.cell == "twin"
+    assert cfg.zenoh.multicast_scouting is False
+    assert all(ep.startswith("tcp/127.0.0.1:") for ep in cfg.zenoh.listen)
+
+
+def test_defaults_then_file_then_override(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("cell: a\nzenoh:\n  mode: client\n  connect: ['tcp/127.0.0.1:1']\n")
+    cfg = load_cell_config(f, override={"cell": "b"})
+    assert cfg.cell == "b" and cfg.zenoh.mode == "client" and cfg.controller.command_port == 80
+
+
+def test_errors_name_file_and_key(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("zenoh:\n  mode: client\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: zenoh\.connect"):
+        load_cell_config(f)
+    f.write_text("controller:\n  timeout_s: fast\n")
+    with pytest.raises(ConfigError, match=r"controller\.timeout_s: expected a finite number, got 'fast'"):
+        load_cell_config(f)
+
+
+def test_digest_changes_with_content_only():
+    a = schema.from_mapping(CellConfig, {"cell": "x"})
+    b = schema.from_mapping(CellConfig, {"cell": "x", "zenoh": {"mode": "peer"}})
+    c = schema.from_mapping(CellConfig, {"cell": "y"})
+    assert schema.digest(a) == schema.digest(b) != schema.digest(c)
+
+
+def test_schema_describes_every_key_with_a_description():
+    rows = schema.describe(CellConfig)
+    keys = {r[0] for r in rows}
+    assert {"cell", "zenoh.mode", "zenoh.listen", "controller.state_port"} <= keys
+    assert all(r[3] for r in rows), [r for r in rows if not r[3]]
+
+
+def test_python_and_cpp_keys_agree():
+    from arcloop import core
+
+    py, cpp = Keys("cellA"), core.Keys("cellA")
+    assert py.root == cpp.root
+    assert py.alive("daemon") == cpp.alive("daemon")
+    for name in ("daemon_status", "daemon_stats", "robot_state", "camera_frame", "flame_observation",
+                 "speed_plan", "build_status"):
+        assert getattr(py, name) == getattr(cpp, name), name
+    assert py.layer_heights(7) == cpp.layer_heights(7)
+    with pytest.raises(ValueError, match="cell name"):
+        core.Keys("bad/name")
