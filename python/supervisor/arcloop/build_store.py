@@ -1,0 +1,259 @@
+"""The build store: one SQLite file per build (``DIR/build.sqlite``).
+
+Everything a build does is recorded here as it happens, each step in its own
+transaction, so a crash loses at most the step in flight and ``arcloop build --resume``
+knows exactly where to go on. A layer moves through these states, in order:
+
+    planned -> job_written -> started -> welded -> complete
+
+``started``: the job was started on the controller (metal may be going down);
+``welded``: the job ended (the layer is on the part, with the twin's part state saved);
+``complete``: its heights are recorded. Resume goes on at the first layer that is not
+complete; a layer that reached ``welded`` is never welded again.
+"""
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+STATES = ("planned", "job_written", "started", "welded", "complete")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS plan_layers (
+  layer INTEGER PRIMARY KEY, direction INTEGER NOT NULL,
+  h_d TEXT NOT NULL, dh_nom TEXT NOT NULL, v_nom TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS layers (
+  layer INTEGER PRIMARY KEY, state TEXT NOT NULL,
+  dh_target TEXT, v_cmd TEXT, solver TEXT, job_name TEXT, job_text TEXT,
+  written_at REAL, started_at REAL, welded_at REAL, completed_at REAL,
+  attempts INTEGER NOT NULL DEFAULT 0);
+CREATE TABLE IF NOT EXISTS heights (
+  layer INTEGER NOT NULL, segment INTEGER NOT NULL,
+  height_mm REAL, error_mm REAL, count INTEGER NOT NULL, spread_mm REAL,
+  PRIMARY KEY (layer, segment));
+CREATE TABLE IF NOT EXISTS events (
+  id INTEGER PRIMARY KEY AUTOINCREMENT, t REAL NOT NULL, layer INTEGER,
+  kind TEXT NOT NULL, message TEXT NOT NULL, data TEXT);
+CREATE TABLE IF NOT EXISTS twin_state (layer INTEGER PRIMARY KEY, state BLOB NOT NULL);
+"""
+
+
+class StoreError(RuntimeError):
+    pass
+
+
+def _arr(text: str | None) -> np.ndarray | None:
+    if text is None:
+        return None
+    return np.array([np.nan if v is None else v for v in json.loads(text)], dtype=float)
+
+
+def _json_list(a: Any) -> str:
+    return json.dumps([None if (v is None or not np.isfinite(v)) else float(v) for v in np.asarray(a, float)])
+
+
+@dataclass
+class LayerRecord:
+    layer: int
+    state: str
+    dh_target: np.ndarray | None
+    v_cmd: np.ndarray | None
+    solver: dict | None
+    job_name: str | None
+    job_text: str | None
+    attempts: int
+    started_at: float | None
+    completed_at: float | None
+
+
+class BuildStore:
+    """A build's SQLite file. Open with ``BuildStore.create`` or ``BuildStore.open``."""
+
+    def __init__(self, path: str | Path, conn: sqlite3.Connection) -> None:
+        self.path = Path(path)
+        self._db = conn
+
+    # ---- lifecycle ---------------------------------------------------------------
+    @staticmethod
+    def _connect(path: Path) -> sqlite3.Connection:
+        conn = sqlite3.connect(str(path), isolation_level=None, timeout=10.0)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=FULL")  # a committed step survives a power cut
+        conn.execute("PRAGMA foreign_keys=ON")
+        return conn
+
+    @classmethod
+    def create(cls, path: str | Path, meta: dict[str, Any]) -> "BuildStore":
+        p = Path(path)
+        if p.exists():
+            raise StoreError(f"{p}: a build store exists already (use --resume to continue it)")
+        p.parent.mkdir(parents=True, exist_ok=True)
+        store = cls(p, cls._connect(p))
+        store._db.executescript(_SCHEMA)
+        with store._tx() as db:
+            for k, v in {**meta, "created_at": time.time(), "schema_version": 1}.items():
+                db.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v)))
+        return store
+
+    @classmethod
+    def open(cls, path: str | Path) -> "BuildStore":
+        p = Path(path)
+        if not p.is_file():
+            raise StoreError(f"{p}: no build store here")
+        store = cls(p, cls._connect(p))
+        try:
+            store.meta("schema_version")
+        except (sqlite3.DatabaseError, KeyError) as e:
+            raise StoreError(f"{p}: not an arcloop build store ({e})") from None
+        return store
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> "BuildStore":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    class _Tx:
+        def __init__(self, db: sqlite3.Connection) -> None:
+            self.db = db
+
+        def __enter__(self) -> sqlite3.Connection:
+            self.db.execute("BEGIN IMMEDIATE")
+            return self.db
+
+        def __exit__(self, exc_type, *rest) -> None:
+            self.db.execute("ROLLBACK" if exc_type else "COMMIT")
+
+    def _tx(self) -> "_Tx":
+        return BuildStore._Tx(self._db)
+
+    # ---- meta and plan -----------------------------------------------------------
+    def meta(self, key: str) -> Any:
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        if row is None:
+            raise KeyError(key)
+        return json.loads(row[0])
+
+    def set_meta(self, key: str, value: Any) -> None:
+        with self._tx() as db:
+            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(value)))
+
+    def save_plan(self, h_d: np.ndarray, dh_nom: np.ndarray, v_nom: np.ndarray, directions: np.ndarray) -> None:
+        """The planned layers (layer 0 = the first deposited layer after the base)."""
+        with self._tx() as db:
+            for i in range(h_d.shape[0]):
+                db.execute("INSERT OR REPLACE INTO plan_layers VALUES (?, ?, ?, ?, ?)",
+                           (i, int(directions[i]), _json_list(h_d[i]), _json_list(dh_nom[i]), _json_list(v_nom[i])))
+                db.execute("INSERT OR IGNORE INTO layers (layer, state) VALUES (?, 'planned')", (i,))
+            db.execute("INSERT OR REPLACE INTO meta VALUES ('planned_layers', ?)", (json.dumps(int(h_d.shape[0])),))
+
+    def plan_layer(self, layer: int) -> dict[str, Any]:
+        row = self._db.execute("SELECT direction, h_d, dh_nom, v_nom FROM plan_layers WHERE layer = ?",
+                               (layer,)).fetchone()
+        if row is None:
+            raise KeyError(f"layer {layer} is not planned")
+        return {"direction": row[0], "h_d": _arr(row[1]), "dh_nom": _arr(row[2]), "v_nom": _arr(row[3])}
+
+    def planned_layers(self) -> int:
+        return int(self._db.execute("SELECT COUNT(*) FROM plan_layers").fetchone()[0])
+
+    # ---- layer progress ----------------------------------------------------------
+    def _advance(self, layer: int, to: str, allowed_from: tuple[str, ...], **cols: Any) -> None:
+        with self._tx() as db:
+            row = db.execute("SELECT state FROM layers WHERE layer = ?", (layer,)).fetchone()
+            if row is None:
+                raise StoreError(f"layer {layer} is not planned")
+            if row[0] not in allowed_from:
+                raise StoreError(f"layer {layer}: cannot go from '{row[0]}' to '{to}'")
+            sets = ", ".join(f"{k} = ?" for k in cols)
+            db.execute(f"UPDATE layers SET state = ?{', ' + sets if sets else ''} WHERE layer = ?",
+                       (to, *cols.values(), layer))
+
+    def write_job(self, layer: int, dh_target: np.ndarray, v_cmd: np.ndarray, solver: dict, job_name: str,
+                  job_text: str) -> None:
+        """The layer's commanded speeds and its validated job, before anything is sent."""
+        self._advance(layer, "job_written", ("planned", "job_written", "started"),
+                      dh_target=_json_list(dh_target), v_cmd=_json_list(v_cmd), solver=json.dumps(solver),
+                      job_name=job_name, job_text=job_text, written_at=time.time())
+
+    def mark_started(self, layer: int) -> None:
+        with self._tx() as db:
+            db.execute("UPDATE layers SET attempts = attempts + 1 WHERE layer = ?", (layer,))
+        self._advance(layer, "started", ("job_written",), started_at=time.time())
+
+    def mark_welded(self, layer: int, twin_state: bytes | None = None) -> None:
+        """The job ended: the layer is on the part (with the twin's part state, if any)."""
+        with self._tx() as db:
+            row = db.execute("SELECT state FROM layers WHERE layer = ?", (layer,)).fetchone()
+            if row is None or row[0] != "started":
+                raise StoreError(f"layer {layer}: cannot go from '{row[0] if row else None}' to 'welded'")
+            db.execute("UPDATE layers SET state = 'welded', welded_at = ? WHERE layer = ?", (time.time(), layer))
+            if twin_state is not None:
+                db.execute("INSERT OR REPLACE INTO twin_state VALUES (?, ?)", (layer, twin_state))
+
+    def complete_layer(self, layer: int, height_mm: np.ndarray, error_mm: np.ndarray, count: np.ndarray,
+                       spread_mm: np.ndarray) -> None:
+        """The layer's measured heights (NaN = missing) and errors; the layer is done."""
+        with self._tx() as db:
+            row = db.execute("SELECT state FROM layers WHERE layer = ?", (layer,)).fetchone()
+            if row is None or row[0] != "welded":
+                raise StoreError(f"layer {layer}: cannot complete from '{row[0] if row else None}'")
+            for k in range(len(height_mm)):
+                vals = [None if not np.isfinite(x) else float(x) for x in (height_mm[k], error_mm[k], spread_mm[k])]
+                db.execute("INSERT OR REPLACE INTO heights VALUES (?, ?, ?, ?, ?, ?)",
+                           (layer, k, vals[0], vals[1], int(count[k]), vals[2]))
+            db.execute("UPDATE layers SET state = 'complete', completed_at = ? WHERE layer = ?", (time.time(), layer))
+
+    def layer(self, layer: int) -> LayerRecord:
+        row = self._db.execute(
+            "SELECT layer, state, dh_target, v_cmd, solver, job_name, job_text, attempts, started_at, completed_at "
+            "FROM layers WHERE layer = ?", (layer,)).fetchone()
+        if row is None:
+            raise KeyError(f"layer {layer} is not planned")
+        return LayerRecord(row[0], row[1], _arr(row[2]), _arr(row[3]), json.loads(row[4]) if row[4] else None,
+                           row[5], row[6], row[7], row[8], row[9])
+
+    def layers(self) -> Iterator[LayerRecord]:
+        for (i,) in self._db.execute("SELECT layer FROM layers ORDER BY layer").fetchall():
+            yield self.layer(i)
+
+    def first_incomplete_layer(self) -> int | None:
+        row = self._db.execute("SELECT MIN(layer) FROM layers WHERE state != 'complete'").fetchone()
+        return row[0]
+
+    def heights(self, layer: int) -> dict[str, np.ndarray]:
+        rows = self._db.execute("SELECT segment, height_mm, error_mm, count, spread_mm FROM heights "
+                                "WHERE layer = ? ORDER BY segment", (layer,)).fetchall()
+        f = lambda j: np.array([np.nan if r[j] is None else r[j] for r in rows], dtype=float)  # noqa: E731
+        return {"height_mm": f(1), "error_mm": f(2), "count": np.array([r[3] for r in rows], dtype=int),
+                "spread_mm": f(4)}
+
+    def twin_state(self) -> tuple[int, bytes] | None:
+        """The twin part's state after the last welded layer (for resume)."""
+        row = self._db.execute("SELECT layer, state FROM twin_state ORDER BY layer DESC LIMIT 1").fetchone()
+        return (row[0], bytes(row[1])) if row else None
+
+    # ---- events ------------------------------------------------------------------
+    def event(self, kind: str, message: str, layer: int | None = None, data: Any = None) -> None:
+        with self._tx() as db:
+            db.execute("INSERT INTO events (t, layer, kind, message, data) VALUES (?, ?, ?, ?, ?)",
+                       (time.time(), layer, kind, message, json.dumps(data) if data is not None else None))
+
+    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
+        q = "SELECT t, layer, kind, message, data FROM events"
+        args: tuple = ()
+        if kind:
+            q += " WHERE kind = ?"
+            args = (kind,)
+        return [{"t": r[0], "layer": r[1], "kind": r[2], "message": r[3], "data": json.loads(r[4]) if r[4] else None}
+                for r in self._db.execute(q + " ORDER BY id", args).fetchall()]
