@@ -2,12 +2,22 @@
 
 #include <unistd.h>
 
+#include "arcloop/log.h"
 #include "arcloop/version.h"
 
 namespace arcloop::daemon {
 
 Daemon::Daemon(Bus& bus, CellConfig config)
     : bus_(bus), config_(std::move(config)), keys_(config_.cell), started_(std::chrono::steady_clock::now()) {
+  robot_state_pub_ = bus_.DeclarePublisher(keys_.RobotState(), Delivery::kBestEffort);
+  stats_pub_ = bus_.DeclarePublisher(keys_.DaemonStats(), Delivery::kBestEffort);
+  const auto& controller = config_.raw.at("controller");
+  state_receiver_ = std::make_unique<StateReceiver>(
+      controller.at("state_host").get<std::string>(), controller.at("state_port").get<int>(),
+      [this](double t, const Dx200State& s) { OnState(t, s); });
+  Log(LogLevel::kInfo, "reading the DX200 state stream on udp ", controller.at("state_host").get<std::string>(), ":",
+      state_receiver_->port());
+  telemetry_ = std::thread([this] { TelemetryLoop(); });
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonStatus(), [this](const Query&) {
     return QueryAnswer{Status().dump()};
   }));
@@ -25,13 +35,77 @@ nlohmann::json Daemon::Status() const {
           {"pid", static_cast<long>(::getpid())},
           {"uptime_s", uptime},
           {"config", config_.source},
-          {"config_digest", config_.digest}};
+          {"config_digest", config_.digest},
+          {"state_port", state_port()},
+          {"state_packets", state_receiver_ ? state_receiver_->packets() : 0},
+          {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0}};
+}
+
+void Daemon::OnState(double t_host_s, const Dx200State& state) {
+  std::unique_lock<std::mutex> lock(latest_mu_, std::try_to_lock);
+  if (!lock.owns_lock()) return;
+  latest_ = state;
+  latest_t_ = t_host_s;
+  ++latest_seq_;
+}
+
+namespace {
+nlohmann::json ToJson(const Eigen::VectorXd& v) {
+  nlohmann::json out = nlohmann::json::array();
+  for (Eigen::Index i = 0; i < v.size(); ++i) out.push_back(v[i]);
+  return out;
+}
+}  // namespace
+
+void Daemon::TelemetryLoop() {
+  long published_seq = 0;
+  auto next_stats = std::chrono::steady_clock::now();
+  while (!stopping_) {
+    Dx200State s;
+    double t = 0;
+    long seq;
+    {
+      std::lock_guard<std::mutex> lock(latest_mu_);
+      s = latest_;
+      t = latest_t_;
+      seq = latest_seq_;
+    }
+    if (seq != published_seq) {
+      published_seq = seq;
+      const nlohmann::json msg = {{"t_host_s", t},
+                                  {"clock", s.clock},
+                                  {"job_line", s.job_line},
+                                  {"job_step", s.job_step},
+                                  {"flags", s.flags},
+                                  {"running", s.running()},
+                                  {"servo_on", s.servo_on()},
+                                  {"robot1_rad", ToJson(s.Robot1Rad())},
+                                  {"robot2_rad", ToJson(s.Robot2Rad())},
+                                  {"station_rad", ToJson(s.StationRad())}};
+      robot_state_pub_->Put(msg.dump());
+    }
+    if (std::chrono::steady_clock::now() >= next_stats) {
+      next_stats += std::chrono::seconds(1);
+      stats_pub_->Put(Status().dump());
+    }
+    std::unique_lock<std::mutex> lock(stop_mu_);
+    stop_cv_.wait_for(lock, std::chrono::milliseconds(20), [this] { return stopping_.load(); });
+  }
 }
 
 void Daemon::Stop() {
+  {
+    std::lock_guard<std::mutex> lock(stop_mu_);
+    stopping_ = true;
+  }
+  stop_cv_.notify_all();
+  if (telemetry_.joinable()) telemetry_.join();
+  if (state_receiver_) state_receiver_->Stop();
   // Token first, so peers see the daemon go before its services stop answering.
   for (auto it = declarations_.rbegin(); it != declarations_.rend(); ++it) (*it)->Undeclare();
   declarations_.clear();
+  if (robot_state_pub_) robot_state_pub_->Undeclare();
+  if (stats_pub_) stats_pub_->Undeclare();
 }
 
 }  // namespace arcloop::daemon

@@ -22,7 +22,8 @@ def cell_files(tmp_path: Path) -> dict:
     port = free_tcp_port()
     cell = f"test{port}"
     daemon = {"cell": cell, "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"],
-                                      "multicast_scouting": False}}
+                                      "multicast_scouting": False},
+              "controller": {"state_host": "127.0.0.1", "state_port": 0}}
     client = {"cell": cell, "zenoh": {"mode": "peer", "connect": [f"tcp/127.0.0.1:{port}"],
                                       "multicast_scouting": False}}
     d = tmp_path / "daemon_cell.yaml"
