@@ -1,0 +1,47 @@
+#include "frame_queue.h"
+
+#include "arcloop/throw.h"
+
+namespace arcloop::daemon {
+
+FrameQueue::FrameQueue(int capacity, DropPolicy policy) : slots_(static_cast<size_t>(capacity)), policy_(policy) {
+  ARCLOOP_THROW_UNLESS(capacity >= 2, "frame queue capacity must be >= 2, got ", capacity);
+}
+
+int FrameQueue::size() const { return static_cast<int>(tail_.load() - head_.load()); }
+
+bool FrameQueue::Push(const cv::Mat& image, double t_s, std::int64_t index) {
+  const std::uint64_t cap = slots_.size();
+  std::uint64_t tail = tail_.load(std::memory_order_relaxed);
+  // One slot is kept free so the consumer's current frame is never overwritten.
+  if (tail - head_.load(std::memory_order_acquire) >= cap - 1) {
+    // Full: only the consumer may move head_, so the new frame is the one dropped (under
+    // kLatestOnly the consumer skips the backlog as soon as it looks).
+    dropped_.fetch_add(1, std::memory_order_relaxed);
+    return false;
+  }
+  Frame& slot = slots_[tail % cap];
+  image.copyTo(slot.image);  // reuses the slot's buffer when size and type match
+  slot.t_s = t_s;
+  slot.index = index;
+  tail_.store(tail + 1, std::memory_order_release);
+  pushed_.fetch_add(1, std::memory_order_relaxed);
+  return true;
+}
+
+const Frame* FrameQueue::Front() {
+  std::uint64_t head = head_.load(std::memory_order_relaxed);
+  const std::uint64_t tail = tail_.load(std::memory_order_acquire);
+  if (head == tail) return nullptr;
+  if (policy_ == DropPolicy::kLatestOnly && tail - head > 1) {
+    // Behind: skip to the newest frame, counting what is skipped.
+    dropped_.fetch_add(static_cast<long>(tail - head - 1), std::memory_order_relaxed);
+    head = tail - 1;
+    head_.store(head, std::memory_order_release);
+  }
+  return &slots_[head % slots_.size()];
+}
+
+void FrameQueue::Release() { head_.fetch_add(1, std::memory_order_release); }
+
+}  // namespace arcloop::daemon

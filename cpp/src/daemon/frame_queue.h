@@ -1,0 +1,54 @@
+#pragma once
+// A bounded single-producer/single-consumer queue of camera frames with preallocated
+// slots: the camera thread copies a frame into a free slot (no allocation once the slots
+// have the frame's size and type), the processing thread takes the oldest. When every
+// slot is full the policy decides which frame is dropped, and the drop is counted.
+#include <opencv2/core.hpp>
+
+#include <atomic>
+#include <cstdint>
+#include <vector>
+
+namespace arcloop::daemon {
+
+/// One camera frame with its time stamp and what it was tagged with.
+struct Frame {
+  cv::Mat image;         ///< 8- or 16-bit, one channel
+  double t_s{0.0};       ///< capture time (s) in the clock of the joint states it is fused with
+  std::int64_t index{0}; ///< frame counter of the source
+};
+
+enum class DropPolicy {
+  kDropNewest,  ///< process every frame in order; a full queue refuses the new frame
+  kLatestOnly,  ///< the consumer takes the newest frame and skips the backlog (lowest latency)
+};
+
+class FrameQueue {
+ public:
+  explicit FrameQueue(int capacity, DropPolicy policy = DropPolicy::kDropNewest);
+  FrameQueue(const FrameQueue&) = delete;
+  FrameQueue& operator=(const FrameQueue&) = delete;
+
+  /// Producer: copies `image` into a slot. False when the frame was dropped (counted).
+  bool Push(const cv::Mat& image, double t_s, std::int64_t index);
+  /// Consumer: the oldest frame, or nullptr when empty. Valid until the next Pop()/Release().
+  const Frame* Front();
+  /// Consumer: releases the frame returned by Front().
+  void Release();
+
+  long pushed() const { return pushed_.load(); }
+  long dropped() const { return dropped_.load(); }
+  int size() const;
+  int capacity() const { return static_cast<int>(slots_.size()); }
+
+ private:
+  std::vector<Frame> slots_;
+  DropPolicy policy_;
+  // head_: next slot to read; tail_: next slot to write (monotonic counters).
+  std::atomic<std::uint64_t> head_{0};
+  std::atomic<std::uint64_t> tail_{0};
+  std::atomic<long> pushed_{0};
+  std::atomic<long> dropped_{0};
+};
+
+}  // namespace arcloop::daemon
