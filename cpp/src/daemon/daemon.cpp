@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include "arcloop/log.h"
+#include "arcloop/throw.h"
 #include "arcloop/version.h"
 
 namespace arcloop::daemon {
@@ -21,6 +22,15 @@ Daemon::Daemon(Bus& bus, CellConfig config)
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonStatus(), [this](const Query&) {
     return QueryAnswer{Status().dump()};
   }));
+  declarations_.push_back(bus_.DeclareQueryable(keys_.SpeedPlan(), [this](const Query& q) {
+    nlohmann::json request;
+    try {
+      request = nlohmann::json::parse(q.payload);
+    } catch (const nlohmann::json::exception& e) {
+      throw InvalidArgument(std::string("speed request: not JSON: ") + e.what());
+    }
+    return QueryAnswer{speed_service_.Solve(request).dump()};
+  }));
   // The token last: once it is visible, every service above answers.
   declarations_.push_back(bus_.DeclareLivelinessToken(keys_.Alive("daemon")));
 }
@@ -38,7 +48,8 @@ nlohmann::json Daemon::Status() const {
           {"config_digest", config_.digest},
           {"state_port", state_port()},
           {"state_packets", state_receiver_ ? state_receiver_->packets() : 0},
-          {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0}};
+          {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0},
+          {"speed_plans", speed_service_.solved()}};
 }
 
 void Daemon::OnState(double t_host_s, const Dx200State& state) {

@@ -15,6 +15,7 @@
 #include "arcloop/bus.h"
 #include "arcloop/dx200_state.h"
 #include "cell_config.h"
+#include "speed_service.h"
 #include "state_receiver.h"
 
 namespace arcloop::daemon {
@@ -49,6 +50,7 @@ class Daemon {
   std::unique_ptr<Publisher> robot_state_pub_;
   std::unique_ptr<Publisher> stats_pub_;
   std::unique_ptr<StateReceiver> state_receiver_;
+  SpeedService speed_service_;
 
   // Latest controller state: written by the state thread (try-lock: a busy slot skips one
   // packet rather than block), read by the telemetry thread.
