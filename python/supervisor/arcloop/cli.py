@@ -18,6 +18,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("status", "arcloop.commands.status", "query a running daemon's status"),
     ("config", "arcloop.commands.config_cmd", "check a config file or print the config schema"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
+    ("jbi", "arcloop.commands.jbi", "check INFORM .JBI jobs, or write a planned layer as a job"),
+    ("twin", "arcloop.commands.twin", "the digital twin's parts (twin dx200: the controller emulator)"),
 ]
 
 DEFAULT_CELL_CONFIG = "config/cell.yaml"

@@ -1,0 +1,65 @@
+"""``arcloop twin``: the digital twin's parts. ``arcloop twin dx200`` runs the DX200 controller emulator.
+
+``arcloop twin dx200 [--host 127.0.0.1] [--ftp-port 0] [--command-port 0] [--state-to HOST:PORT]
+[--time-scale 1] [--jobs-dir DIR]``: serves FTP (jobs into JOB), the port-80 command protocol and the
+UDP state stream; a port of 0 picks a free one. Once ready it prints one JSON line on stdout:
+``{"ready": true, "host": ..., "ftp_port": ..., "command_port": ..., "state_to": "HOST:PORT" | null,
+"jobs_dir": ..., "time_scale": ..., "pid": ...}``; it runs until SIGINT / SIGTERM and then stops cleanly.
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="twin_command", metavar="{dx200}", required=True)
+    d = sub.add_parser("dx200", help="run the DX200 controller emulator (FTP, port-80 commands, UDP state)")
+    d.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    d.add_argument("--ftp-port", type=int, default=0, help="FTP port (0: a free one)")
+    d.add_argument("--command-port", type=int, default=0, help="remote command port, 80 on a real DX200 (0: free)")
+    d.add_argument("--state-to", default="127.0.0.1:11000", metavar="HOST:PORT",
+                   help="where the UDP state stream goes (default 127.0.0.1:11000; 'none' for no stream)")
+    d.add_argument("--time-scale", type=float, default=1.0, help="controller seconds per wall second (default 1)")
+    d.add_argument("--jobs-dir", default=None, help="the controller's JOB directory (default: a temporary one)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import signal
+    import sys
+    import threading
+
+    from ..twin.dx200_emulator import Dx200Emulator, parse_host_port
+
+    state_to = None
+    if args.state_to and args.state_to.lower() != "none":
+        try:
+            state_to = parse_host_port(args.state_to)
+        except ValueError as e:
+            print(f"arcloop twin dx200: error: --state-to: {e}", file=sys.stderr)
+            return 2
+    if not args.time_scale > 0:
+        print(f"arcloop twin dx200: error: --time-scale must be > 0, got {args.time_scale}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    emu = Dx200Emulator(host=args.host, ftp_port=args.ftp_port, command_port=args.command_port, state_to=state_to,
+                        time_scale=args.time_scale, jobs_dir=args.jobs_dir)
+    try:
+        ports = emu.start()
+    except OSError as e:
+        print(f"arcloop twin dx200: error: cannot bind: {e}", file=sys.stderr)
+        emu.stop()
+        return 1
+    try:
+        print(json.dumps({"ready": True, "host": args.host, **ports,
+                          "state_to": f"{state_to[0]}:{state_to[1]}" if state_to else None,
+                          "jobs_dir": str(emu.jobs_dir), "time_scale": emu.time_scale, "pid": os.getpid()}),
+              flush=True)
+        while not done.wait(0.5):
+            pass
+    finally:
+        emu.stop()
+    return 0
