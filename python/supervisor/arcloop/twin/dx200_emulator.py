@@ -244,6 +244,7 @@ class Dx200Emulator:
         self._step: _Step | None = None
         self.packets_sent = 0
         self.refused_uploads = 0
+        self.callback_errors = 0
 
     # ---- callbacks -----------------------------------------------------------------------------
     def on_arc(self, cb: Callable[[ArcEvent], None]) -> None:
@@ -263,7 +264,10 @@ class Dx200Emulator:
             try:
                 cb(ev)
             except Exception:  # a broken callback must not stop the controller
-                log.exception("emulator callback failed")
+                self.callback_errors += 1
+                if self.callback_errors <= 3:
+                    log.exception("emulator callback failed (%d so far; only the first 3 are logged)",
+                                  self.callback_errors)
 
     # ---- life cycle ----------------------------------------------------------------------------
     def start(self) -> dict[str, int]:

@@ -1,0 +1,382 @@
+"""The DX200 emulator: real jobs execute, a written layer job runs with the right timing over the real
+protocols (ftplib, port-80 commands, UDP), malformed input never crashes or hangs it.
+Only 127.0.0.1, ports chosen at run time; every process and thread is stopped."""
+from __future__ import annotations
+
+import ftplib
+import io
+import json
+import math
+import os
+import select
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from _dx200_layer import RADIUS_MM, circular_layer
+from arcloop import dx200_constants as dx
+from arcloop.dx200_client import Dx200Client, StateReceiver
+from arcloop.inform import WriterConfig, parse_job, write_layer_job
+from arcloop.joint_limits import load_machine_limits
+from arcloop.twin.dx200_emulator import Dx200Emulator, ma2010_torch_pose
+
+pytestmark = pytest.mark.filterwarnings("ignore:The (asyncore|asynchat) module is deprecated:DeprecationWarning")
+FIX = Path(__file__).parent / "fixtures" / "inform"
+PKG = Path(__file__).resolve().parents[1]
+
+
+def _client(e: Dx200Emulator) -> Dx200Client:
+    return Dx200Client("127.0.0.1", e.ports["command_port"], e.ports["ftp_port"], timeout_s=3.0)
+
+
+def _run(c: Dx200Client, job: str, timeout_s: float = 30.0) -> None:
+    c.start(job)
+    c.wait_until(lambda s: not s.running, timeout_s=timeout_s, period_s=0.02)
+
+
+def test_stand_in_fk_matches_hand_computed_poses():
+    # zero pose: flange at (150 + 1082 + 100, 0, 760 + 200); torch TCP = flange + R_FT-free offset
+    R, p = ma2010_torch_pose(np.zeros(6))
+    assert np.allclose(p, [1332 - 44.37, 0, 960 + 470], atol=1e-9)
+    # J1 = 90 deg turns everything about z
+    _, p90 = ma2010_torch_pose(np.array([math.pi / 2, 0, 0, 0, 0, 0]))
+    assert np.allclose(p90, [0, 1332 - 44.37, 1430], atol=1e-9)
+    # J3 = 90 deg about -y: the forearm (1082, 0, 200) + flange/torch rotate about the elbow at (150, 0, 760)
+    _, p3 = ma2010_torch_pose(np.array([0, 0, math.pi / 2, 0, 0, 0]))
+    fore = np.array([1082 + 100 - 44.37, 0, 200 + 470])
+    Ry = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]])      # rotation by +90 deg about -y
+    assert np.allclose(p3, np.array([150, 0, 760]) + Ry @ fore, atol=1e-9)
+
+
+def test_real_jobs_execute_in_order_and_end_at_their_last_position(tmp_path):
+    limits = load_machine_limits()
+    with Dx200Emulator(time_scale=400.0, jobs_dir=tmp_path / "JOB") as emu:
+        events = []
+        emu.on_segment(lambda ev: events.append(ev))
+        c = _client(emu)
+        for f in sorted(FIX.glob("*.JBI")):
+            c.upload_job(f)
+        with c:
+            c.svon(True)
+            for f in sorted(FIX.glob("*.JBI")):
+                job = parse_job(f.read_text())
+                events.clear()
+                _run(c, job.name, timeout_s=30)
+                ends = [(ev.job, ev.line) for ev in events if ev.kind == "end"]
+                motions = [(job.name, i.index) for i in job.motions()]
+                assert ends == motions, f.name
+                last = job.motions()[-1].motion
+                targets = last.targets + (last.plus.targets if last.plus else [])
+                c_pos = next(t for t in targets if t.startswith("C"))
+                expect = list(job.position(c_pos).values)
+                ec_pos = next((t for t in targets if t.startswith("EC")), None)
+                got = c.rposj()
+                assert got[:6] == expect, f.name
+                if ec_pos:
+                    assert got[6:] == list(job.position(ec_pos).values)
+                # the first MOVJ's duration: slowest joint at VJ % of its velocity limit
+                first = next(ev for ev in events if ev.kind == "start")
+                inst = job.motions()[0].motion
+                vj = inst.speed / 100.0
+                t_r = np.max(np.abs(first.robot_q1 - first.robot_q0) / (np.array(limits["MA2010"].velocity_rad_s) * vj))
+                st_vj = (inst.plus.speed if inst.plus else inst.speed) / 100.0
+                t_s = np.max(np.abs(first.station_q1 - first.station_q0) / (np.array(limits["D500B"].velocity_rad_s) * st_vj))
+                assert first.duration_s == pytest.approx(max(t_r, t_s), rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def layer():
+    lj, pts = circular_layer(speeds=7.0 + 2.0 * np.sin(2 * np.pi * np.arange(48) / 48))
+    return lj, pts
+
+
+def _read_json_line(proc: subprocess.Popen, timeout: float) -> dict:
+    deadline = time.monotonic() + timeout
+    buf = b""
+    while time.monotonic() < deadline:
+        r, _, _ = select.select([proc.stdout], [], [], 0.1)
+        if r:
+            ch = os.read(proc.stdout.fileno(), 4096)
+            if not ch:
+                break
+            buf += ch
+            if b"\n" in buf:
+                return json.loads(buf.split(b"\n")[0])
+        if proc.poll() is not None:
+            break
+    raise AssertionError(f"emulator did not report ready: {buf!r} {proc.stderr.read() if proc.poll() is not None else ''}")
+
+
+def test_integration_ftp_upload_command_start_udp_timing(tmp_path, layer):
+    lj, pts = layer
+    written = write_layer_job(lj, WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0))
+    fname = written.main + ".JBI"
+    rx = StateReceiver("127.0.0.1", 0)
+    env = {**os.environ, "PYTHONPATH": str(PKG)}
+    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "--log-level", "warning", "twin", "dx200",
+                             "--host", "127.0.0.1", "--ftp-port", "0", "--command-port", "0",
+                             "--state-to", f"127.0.0.1:{rx.port}", "--time-scale", "8",
+                             "--jobs-dir", str(tmp_path / "JOB")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    packets: list[tuple[int, int, int]] = []
+    stop = threading.Event()
+
+    def receive():
+        while not stop.is_set():
+            s = rx.recv(0.1)
+            if s is not None:
+                packets.append((s.clock, s.job_line, s.flags))
+    t = threading.Thread(target=receive, daemon=True)
+    try:
+        info = _read_json_line(proc, 20)
+        assert info["ready"] and info["ftp_port"] > 0 and info["command_port"] > 0
+        assert info["state_to"] == f"127.0.0.1:{rx.port}"
+        # upload with plain ftplib, as any FTP client would
+        ftp = ftplib.FTP()
+        ftp.connect("127.0.0.1", info["ftp_port"], timeout=5)
+        ftp.login("ftp", "")
+        ftp.cwd("JOB")
+        reply = ftp.storbinary(f"STOR {fname}", io.BytesIO(written.files[fname].encode()))
+        assert reply.startswith("226")
+        assert ftp.nlst() == [fname]
+        ftp.quit()
+        t.start()
+        with Dx200Client("127.0.0.1", info["command_port"], timeout_s=5) as c:
+            c.svon(True)
+            c.start(written.main)
+            c.wait_until(lambda s: s.running, timeout_s=5, period_s=0.01)
+            c.wait_until(lambda s: not s.running, timeout_s=60, period_s=0.05)
+        time.sleep(0.1)
+    finally:
+        stop.set()
+        if t.is_alive():
+            t.join(5)
+        rx.close()
+        proc.terminate()
+        try:
+            rc = proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rc = proc.wait(5)
+    assert rc == 0, proc.stderr.read()
+    clocks = np.array([p[0] for p in packets])
+    lines = np.array([p[1] for p in packets])
+    assert len(packets) > 1000
+    assert np.all(np.diff(clocks) == 4), "one packet per 4 ms of controller time, none lost"
+    running = np.array([bool(p[2] & dx.FLAG_RUNNING) for p in packets])
+    assert all(p[2] & dx.FLAG_SERVO_ON for p in packets[-10:])
+    run_lines = lines[running]
+    assert np.all(np.diff(run_lines) >= 0), "job lines advance in order"
+    seg_lines = [line for _, line in written.segment_lines]
+    assert set(seg_lines) <= set(run_lines.tolist())
+    # segment durations from the stream vs chord / V (the chord in closed form: the circle's)
+    chord = 2 * RADIUS_MM * math.sin(math.pi / 48)
+    assert np.allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), chord, rtol=1e-9)
+    job = parse_job(written.files[fname])
+    first_t = {}
+    for clk, ln, run in zip(clocks, lines, running):
+        if run and ln not in first_t:
+            first_t[int(ln)] = int(clk)
+    errors = []
+    for k, line in enumerate(seg_lines):
+        t0 = first_t[line]
+        t1 = min(v for ln, v in first_t.items() if ln > line)
+        v = job.instructions[line].motion.speed
+        expect_ms = chord / v * 1000.0
+        errors.append(abs((t1 - t0) - expect_ms) / expect_ms)
+    print(f"segment duration error vs chord/V: max {max(errors):.4f}, mean {np.mean(errors):.4f}")
+    assert max(errors) < 0.02, max(errors)
+    assert np.mean(errors) < 0.01
+
+
+def _raw(emu: Dx200Emulator) -> socket.socket:
+    s = socket.create_connection(("127.0.0.1", emu.ports["command_port"]), timeout=5)
+    return s
+
+
+def _read_all(s: socket.socket, timeout: float = 5.0) -> bytes:
+    s.settimeout(timeout)
+    out = b""
+    while True:
+        try:
+            ch = s.recv(4096)
+        except socket.timeout:
+            raise AssertionError(f"server neither replied nor closed: {out!r}")
+        except ConnectionResetError:
+            return out
+        if not ch:
+            return out
+        out += ch
+
+
+@pytest.fixture
+def emu(tmp_path):
+    e = Dx200Emulator(time_scale=20.0, jobs_dir=tmp_path / "JOB", command_timeout_s=1.0, payload_timeout_s=0.5)
+    e.start()
+    yield e
+    e.stop()
+
+
+CONNECT = dx.CONNECT_LINE.encode()
+
+
+@pytest.mark.parametrize("data, expect", [
+    (b"\x00\xff\x13garbage\r\n", b"NG: "),                                         # not ASCII
+    (b"GET / HTTP/1.1\r\n\r\n", b"NG: expected 'CONNECT"),                          # another protocol
+    (CONNECT + b"HOSTCTRL_REQUEST SVON\r\n", b"NG: expected 'HOSTCTRL_REQUEST"),    # missing length
+    (CONNECT + b"HOSTCTRL_REQUEST SVON -1\r\n", b"NG: payload length"),
+    (CONNECT + b"HOSTCTRL_REQUEST START 99999999\r\n", b"NG: payload of 99999999 bytes is larger"),  # oversized
+    (CONNECT + b"HOSTCTRL_REQUEST SVON 2\r\n1", b"NG: truncated payload"),          # truncated payload
+    (CONNECT + b"HOSTCTRL_REQ", b"NG: truncated request"),                           # truncated line
+    (CONNECT + b"A" * 5000, b"NG: request line longer"),                            # oversized line
+    (CONNECT + b"HOSTCTRL_REQUEST RSTATS 0\r\nrandom words here\r\n", b"NG: expected 'HOSTCTRL_REQUEST"),
+])
+def test_malformed_input_gets_an_error_and_a_closed_connection(emu, data, expect):
+    s = _raw(emu)
+    try:
+        s.sendall(data)
+        out = _read_all(s)
+    finally:
+        s.close()
+    assert expect in out, out
+    # the server is alive and answers a proper client afterwards
+    with _client(emu) as c:
+        assert "AUTO" in c.rstats().flags
+
+
+def test_second_client_is_refused_and_the_first_keeps_working(emu):
+    with _client(emu) as c:
+        c.svon(True)
+        s = _raw(emu)
+        try:
+            s.sendall(CONNECT)
+            out = _read_all(s)
+        finally:
+            s.close()
+        assert out.startswith(b"NG: busy")
+        assert c.rstats().servo_on
+    with _client(emu) as c2:                                   # free again once the first left
+        assert c2.rstats().servo_on
+
+
+def test_many_bad_clients_do_not_leak_threads(emu):
+    before = threading.active_count()
+    for _ in range(20):
+        s = _raw(emu)
+        s.sendall(b"\r\n")
+        _read_all(s)
+        s.close()
+    time.sleep(0.2)
+    assert threading.active_count() <= before + 1
+    with _client(emu) as c:
+        assert c.rstats()
+
+
+def test_ftp_refuses_bad_uploads_like_a_controller(emu):
+    ftp = ftplib.FTP()
+    ftp.connect("127.0.0.1", emu.ports["ftp_port"], timeout=5)
+    ftp.login("ftp", "")
+    try:
+        ftp.cwd("JOB")
+        with pytest.raises(ftplib.error_perm, match="550 JOB REJECTED.*:1: .*JOB"):
+            ftp.storbinary("STOR JUNK.JBI", io.BytesIO(b"this is not a job\r\n"))
+        with pytest.raises(ftplib.error_perm, match="550 JOB REJECTED.*NUL"):
+            ftp.storbinary("STOR BIN.JBI", io.BytesIO(b"/JOB\r\n\x00\x01\x02"))
+        with pytest.raises(ftplib.error_perm, match="550"):
+            ftp.storbinary("STOR notes.txt", io.BytesIO(b"hello"))
+        with pytest.raises(ftplib.error_perm, match="550"):
+            ftp.storbinary("STOR ../x.JBI", io.BytesIO((FIX / "AAA.JBI").read_bytes()))
+        text = (FIX / "AAA.JBI").read_text().replace("END\n", "")
+        with pytest.raises(ftplib.error_perm, match="missing-end"):
+            ftp.storbinary("STOR AAA.JBI", io.BytesIO(text.encode()))
+        assert ftp.nlst() == []
+        ftp.storbinary("STOR AAA.JBI", io.BytesIO((FIX / "AAA.JBI").read_bytes()))
+        assert ftp.nlst() == ["AAA.JBI"]
+    finally:
+        ftp.quit()
+    assert emu.refused_uploads == 3
+
+
+def test_callbacks_arc_segments_progress_and_hold(tmp_path, layer):
+    lj, pts = layer
+    written = write_layer_job(lj)
+    with Dx200Emulator(time_scale=10.0, jobs_dir=tmp_path / "JOB") as emu:
+        arcs, segs, prog = [], [], []
+        emu.on_arc(arcs.append)
+        emu.on_segment(segs.append)
+        emu.on_progress(prog.append)
+        emu.on_progress(lambda s: 1 / 0)                     # a broken callback does not stop the controller
+        c = _client(emu)
+        for f, text in written.files.items():
+            c.upload_job(f, text)
+        with c:
+            c.svon(True)
+            c.start(written.main)
+            c.wait_until(lambda s: s.running, 5, 0.01)
+            time.sleep(1.2)                                   # about 12 s of controller time: mid-layer
+            c.hold(True)
+            st = c.rstats()
+            assert st.hold and not st.running
+            line_at_hold, t_hold = emu.job_line, emu.sim_time
+            time.sleep(0.3)
+            assert emu.job_line == line_at_hold and emu.sim_time > t_hold
+            c.hold(False)
+            c.start()                                         # resume the held job
+            c.wait_until(lambda s: not s.running, 60, 0.05)
+    job = parse_job(written.files[written.main + ".JBI"])
+    arcon = next(i.index for i in job.instructions if i.op == "ARCON")
+    arcof = next(i.index for i in job.instructions if i.op == "ARCOF")
+    assert [(a.on, a.line, a.condition) for a in arcs] == [(True, arcon, 216), (False, arcof, None)]
+    movl_ends = [s for s in segs if s.kind == "end" and s.op == "MOVL"]
+    assert [s.line for s in movl_ends] == [line for _, line in written.segment_lines]
+    chord = 2 * RADIUS_MM * math.sin(math.pi / 48)
+    for s in movl_ends:
+        # the job holds pulses: ~1/1000 deg per pulse is ~0.03 mm at the torch, so the chord is met to 0.05 mm
+        assert s.length_mm == pytest.approx(chord, abs=0.05)
+        assert s.duration_s == pytest.approx(s.length_mm / s.speed, rel=1e-12)
+    assert arcs[0].time_s <= movl_ends[0].time_s - movl_ends[0].duration_s + 1e-9
+    welding = [p for p in prog if arcon < p.line < arcof]
+    assert welding and all(p.arc_on for p in welding) and not any(p.arc_on for p in prog if p.line < arcon)
+    for a, b in zip(prog, prog[1:]):
+        if a.line == b.line:
+            assert b.fraction >= a.fraction
+    assert any(line_at_hold == s.line for s in movl_ends)
+
+
+def test_parent_job_calls_its_parts_in_order(tmp_path, layer):
+    lj, _ = layer
+    written = write_layer_job(lj, WriterConfig(max_lines=40))
+    assert len(written.files) >= 4
+    with Dx200Emulator(time_scale=50.0, jobs_dir=tmp_path / "JOB") as emu:
+        segs = []
+        emu.on_segment(segs.append)
+        c = _client(emu)
+        for f, text in written.files.items():
+            c.upload_job(f, text)
+        with c:
+            c.svon(True)
+            c.start(written.main)
+            c.wait_until(lambda s: not s.running, 60, 0.05)
+            final = c.rposj()
+    got = [(s.job, s.line) for s in segs if s.kind == "end" and s.op == "MOVL"]
+    assert got == written.segment_lines
+    assert final[:6] == list(dx.rad_to_pulses(lj.retract_robot_q, "MA2010"))
+
+
+def test_start_refuses_a_job_whose_child_is_missing(tmp_path, layer):
+    lj, _ = layer
+    written = write_layer_job(lj, WriterConfig(max_lines=40))
+    with Dx200Emulator(jobs_dir=tmp_path / "JOB") as emu:
+        c = _client(emu)
+        c.upload_job(written.main + ".JBI", written.files[written.main + ".JBI"])
+        with c:
+            c.svon(True)
+            with pytest.raises(Exception, match="2090.*not found"):
+                c.start(written.main)
+            assert not c.rstats().running
