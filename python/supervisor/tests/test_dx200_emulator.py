@@ -380,3 +380,19 @@ def test_start_refuses_a_job_whose_child_is_missing(tmp_path, layer):
             with pytest.raises(Exception, match="2090.*not found"):
                 c.start(written.main)
             assert not c.rstats().running
+
+
+def test_kinematics_length_agrees_with_the_stand_in_fk(layer):
+    from arcloop.twin.dx200_emulator import kinematics_segment_length, tcp_chord_length
+    kin = kinematics_segment_length()
+    if kin is None:
+        pytest.skip("arcloop.core has no kinematics binding or urdf/cell.urdf is missing (branch model not merged)")
+    lj, _ = layer
+    for k in range(0, 48, 7):
+        a = (lj.robot_q[k], lj.robot_q[k + 1], lj.station_q[k], lj.station_q[k + 1])
+        assert kin(*a) == pytest.approx(tcp_chord_length(*a), abs=1e-6)
+    # coordinated: with the table turning under a still torch, the relative path is the table's arc
+    rq = lj.robot_q[0]
+    sq0, sq1 = np.array([0.0, 0.0]), np.array([0.0, 0.1])
+    assert tcp_chord_length(rq, rq, sq0, sq1, coordinated=True) == 0.0
+    assert kin(rq, rq, sq0, sq1, coordinated=True) > 0.0

@@ -19,9 +19,10 @@ Serves, on ``host`` (127.0.0.1 by default):
   whatever the host's scheduling; above ``max_packet_rate_hz`` of wall time, packets are decimated.
 
 Execution: ``MOVJ`` at ``VJ`` % of each joint's velocity limit (the slowest joint sets the time);
-``MOVL``/``SMOVL`` at ``V`` mm/s over the TCP path length given by ``segment_length`` (pluggable: the
-default is the chord between torch-TCP positions from a small MA2010 forward kinematics written from
-DESIGN.md §4; swap in the URDF/KDL kinematics once ``arcloop.core`` provides them); the independent
+``MOVL``/``SMOVL`` at ``V`` mm/s over the TCP path length given by ``segment_length`` (pluggable: by
+default the torch-TCP chord from the URDF/KDL kinematics of ``arcloop.core`` when that binding and
+``urdf/cell.urdf`` are present, in the table frame for coordinated steps; else a small stand-in MA2010
+forward kinematics written from DESIGN.md §4, :func:`tcp_chord_length`); the independent
 station's ``+MOVJ`` at its own ``VJ`` (the step ends when both are there); ``SMOVL``'s station follows the
 robot's timing. Joints are interpolated linearly in joint space over each step (no acceleration ramps).
 ``TIMER T=s`` waits, ``ARCON``/``ARCOF`` raise arc events, ``CALL JOB:`` runs a child job, ``END``
@@ -89,13 +90,46 @@ def ma2010_torch_pose(q_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def tcp_chord_length(robot_q0: np.ndarray, robot_q1: np.ndarray, station_q0: np.ndarray,
-                     station_q1: np.ndarray) -> float:
-    """Default segment length (mm): the straight distance between the torch TCP at both ends."""
+                     station_q1: np.ndarray, coordinated: bool = False) -> float:
+    """Stand-in segment length (mm): the straight distance between the torch TCP at both ends (robot
+    base frame; the station is ignored, also for coordinated steps)."""
     return float(np.linalg.norm(ma2010_torch_pose(robot_q1)[1] - ma2010_torch_pose(robot_q0)[1]))
 
 
-#: signature of a segment-length function: (robot_q0, robot_q1, station_q0, station_q1) [rad] -> mm
-SegmentLength = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], float]
+#: signature of a segment-length function: (robot_q0, robot_q1, station_q0, station_q1) [rad] -> mm,
+#: called with the keyword ``coordinated=True`` for a MOVL of a coordinated RB1,ST1 group (V relative to
+#: the part: the length is then measured in the table frame).
+SegmentLength = Callable[..., float]
+
+
+def kinematics_segment_length(urdf_path: str | Path | None = None) -> SegmentLength | None:
+    """The URDF/KDL kinematics of ``arcloop.core`` as a segment-length function, or None if the binding
+    (``CellModel``, ``forward_kinematics``) or the cell URDF is not available.
+
+    Independent / SMOVL steps: chord of the torch TCP in the world. Coordinated steps: chord of the
+    torch TCP expressed in the D500B table frame (p_TableTorch = X_WTable(q_s)^-1 p_WTorch)."""
+    try:
+        from .. import core  # type: ignore[attr-defined]
+        CellModel, fk = core.CellModel, core.forward_kinematics
+    except (ImportError, AttributeError):
+        return None
+    if urdf_path is None:
+        from ..paths import URDF_DIR
+        urdf_path = URDF_DIR / "cell.urdf"
+    if not Path(urdf_path).is_file():
+        return None
+    model = CellModel.from_urdf_file(str(urdf_path))
+
+    def length(rq0, rq1, sq0, sq1, coordinated: bool = False) -> float:
+        p = [np.asarray(fk(model, "ma2010", np.asarray(q, float), "tool"))[:3, 3] for q in (rq0, rq1)]
+        if coordinated and model.has("d500b"):
+            for i, sq in enumerate((sq0, sq1)):
+                X = np.asarray(fk(model, "d500b", np.asarray(sq, float), "tool"))
+                p[i] = X[:3, :3].T @ (p[i] - X[:3, 3])
+        return float(np.linalg.norm(p[1] - p[0]))
+
+    length.source = str(urdf_path)  # type: ignore[attr-defined]
+    return length
 
 
 # ---- events -------------------------------------------------------------------------------------
@@ -177,7 +211,8 @@ class Dx200Emulator:
         state_to: (host, port) the UDP state stream goes to, or None for no stream.
         time_scale: controller seconds per wall second.
         jobs_dir: the controller's JOB directory (default: a temporary directory removed at stop).
-        segment_length: TCP path length function of a linear step (mm), see :data:`SegmentLength`.
+        segment_length: TCP path length function of a linear step (mm), see :data:`SegmentLength`;
+            default: :func:`kinematics_segment_length` (URDF/KDL) if available, else :func:`tcp_chord_length`.
         validation: how uploaded / started jobs are validated (default: controller bounds, URDF limits).
         limits: machine limits (velocity limits for VJ); default :func:`load_machine_limits`.
         max_packet_rate_hz: wall-clock cap of the UDP stream (packets are decimated above it).
@@ -206,7 +241,9 @@ class Dx200Emulator:
             jobs_dir = Path(self._tmp.name) / "JOB"
         self.jobs_dir = Path(jobs_dir).resolve()
         self.jobs_dir.mkdir(parents=True, exist_ok=True)
-        self.segment_length: SegmentLength = segment_length or tcp_chord_length
+        if segment_length is None:
+            segment_length = kinematics_segment_length() or tcp_chord_length
+        self.segment_length: SegmentLength = segment_length
         self.limits = limits or load_machine_limits()
         self.validation = validation or ValidationConfig(limits=self.limits)
         if self.validation.limits is None:
@@ -429,7 +466,8 @@ class Dx200Emulator:
             duration, speed = max(t_robot, t_station), vj
         else:  # MOVL / SMOVL
             v = m.speed or 0.0
-            length = float(self.segment_length(rq0, rq1, sq0, sq1))
+            coordinated = any(len(g) > 1 for g in job.groups) and any(t.startswith("EC") for t in m.targets)
+            length = float(self.segment_length(rq0, rq1, sq0, sq1, coordinated=coordinated))
             t_robot = length / v if v > 0 else 0.0
             t_station = 0.0
             if m.plus is not None and m.op == "MOVL" and st_vj is not None:

@@ -27,6 +27,9 @@ MAX_JOB_BYTES = 8 << 20
 
 
 def make_ftp_server(emu: Dx200Emulator, host: str, port: int) -> FTPServer:
+    # pyftpdlib logs every session at INFO on its own logger: keep it to warnings unless arcloop debugs
+    if not logging.getLogger("arcloop").isEnabledFor(logging.DEBUG):
+        logging.getLogger("pyftpdlib").setLevel(logging.WARNING)
     root_tmp = tempfile.mkdtemp(prefix="arcloop-dx200-ftp-")
     (Path(root_tmp) / "JOB").mkdir()
     jobs = os.path.realpath(emu.jobs_dir)
