@@ -7,6 +7,8 @@
 
 #include <kdl/chain.hpp>
 #include <kdl/chainiksolverpos_lma.hpp>
+#include <kdl/chainjnttojacsolver.hpp>
+#include <kdl/jacobian.hpp>
 #include <kdl/frames.hpp>
 #include <kdl/jntarray.hpp>
 #include <kdl/tree.hpp>
@@ -109,6 +111,17 @@ KDL::Frame ChainPose(const KDL::Chain& chain, const Eigen::VectorXd& q) {
 }
 
 Eigen::Matrix3d RotAxis(const Eigen::Vector3d& k, double q) { return Eigen::AngleAxisd(q, k).matrix(); }
+
+// Angle of a rotation, accurate near identity (no acos).
+double RotationAngle(const Eigen::Matrix3d& R) {
+  const Eigen::Quaterniond q(R);
+  return 2.0 * std::atan2(q.vec().norm(), std::abs(q.w()));
+}
+
+// Angle between two vectors, accurate near 0.
+double AngleBetween(const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  return std::atan2(a.cross(b).norm(), a.dot(b));
+}
 
 double WrapTowards(double x, double seed) { return x - 2.0 * kPi * std::round((x - seed) / (2.0 * kPi)); }
 
@@ -339,7 +352,7 @@ Eigen::VectorXd WrapIntoLimits(const Eigen::VectorXd& q, const Eigen::VectorXd& 
 
 void PoseError(const Eigen::Isometry3d& X, const Eigen::Isometry3d& target, double* pos, double* rot) {
   *pos = (X.translation() - target.translation()).norm();
-  *rot = Eigen::AngleAxisd(X.linear().transpose() * target.linear()).angle();
+  *rot = RotationAngle(X.linear().transpose() * target.linear());
 }
 
 }  // namespace
@@ -362,6 +375,8 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
   L << 1.0, 1.0, 1.0, 100.0, 100.0, 100.0;
   KDL::ChainIkSolverPos_LMA solver(chain, L, 1e-3 * options.position_tolerance_mm, options.max_iterations, 1e-15);
   KDL::JntArray q_init(n), q_out(n);
+  KDL::ChainJntToJacSolver jac_solver(chain);
+  KDL::Jacobian jac(n);
   std::mt19937 rng(20261213u);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
 
@@ -380,6 +395,20 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
     }
     q_init.data = seed;
     solver.CartToJnt(q_init, target, q_out);
+    // KDL's rotation error is computed through acos (noisy below ~1e-8 rad): finish with
+    // Gauss-Newton steps on an accurate error (quaternion log), which converge quadratically.
+    for (int polish = 0; polish < 4; ++polish) {
+      const Eigen::Isometry3d X = ToEigen(ChainPose(chain, q_out.data));
+      Eigen::Matrix<double, 6, 1> e;
+      e.head<3>() = X_B_target.translation() - X.translation();
+      const Eigen::AngleAxisd aa(Eigen::Quaterniond(X_B_target.linear() * X.linear().transpose()));
+      e.tail<3>() = aa.axis() * aa.angle();
+      if (!e.allFinite() || e.head<3>().norm() > 1.0 || e.tail<3>().norm() > 1e-2) break;  // not near: LMA failed
+      if (e.head<3>().norm() < 1e-11 && e.tail<3>().norm() < 1e-14) break;
+      jac_solver.JntToJac(q_out, jac);
+      const Eigen::VectorXd dq = jac.data.completeOrthogonalDecomposition().solve(e);
+      q_out.data += dq;
+    }
     const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
     double pos, rot;
     PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);
@@ -444,7 +473,7 @@ IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const 
     q = WrapIntoLimits(q, q_seed, L);
     const bool inside = WithinLimits(model, Machine::kD500B, q);
     const Eigen::Vector3d up = d.X_WB.linear() * d.M[0] * RotAxis(a0, q[0]) * d.M[1] * RotAxis(a1, q[1]) * v;
-    const double err = std::acos(std::clamp(up.normalized().dot(Eigen::Vector3d::UnitZ()), -1.0, 1.0));
+    const double err = AngleBetween(up, Eigen::Vector3d::UnitZ());
     const double cost = (q - q_seed).norm() + (inside ? 0.0 : 1e6) + (err > 1e-6 ? 1e9 : 0.0);
     if (cost < best_cost) {
       best_cost = cost;
