@@ -1,0 +1,26 @@
+# The demonstration part (DESIGN.md section 2): a 45 degree bent tube, tube diameter 50 mm,
+# 50 points on the circle, flat 4 mm base layer, direction alternating every layer. The
+# envelope is pinned to the lab's 1.486 / 1.859 mm (hot model 5..9.15 mm/s, cold 9.2..15 mm/s),
+# which gives theta = 0.42743 deg, POR = 224.189 mm and 106 angled layers to 45 deg.
+name: bent_tube_45
+path:
+  kind: circle
+  diameter_mm: 50.0
+  segments: 50
+angle_deg: 45.0
+dh_min_mm: 1.486
+dh_max_mm: 1.859
+alternate_direction: true
+base:
+  thickness_mm: 4.0
+  speed_mm_s: 5.0
+# Where the part sits on the table: with the turntable at 180 deg the tube bends so that the
+# positioner's tilt brings each new layer towards the MA2010, and the 150 mm / -100 mm offset puts
+# the first layers inside the MA2010's reach with a vertical torch (the table centre, ~1885 mm from
+# the robot base, is just beyond it). `arcloop plan` flags any point the robot cannot reach.
+placement:
+  offset_mm: [150.0, -100.0, 0.0]
+  yaw_deg: 0.0
+kinematics:
+  enabled: true
+  turntable_deg: 180.0
