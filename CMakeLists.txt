@@ -24,7 +24,8 @@ endif()
 
 # ---- dependencies (Debian packages, see tools/setup.sh) -------------------------------
 find_package(Eigen3 3.3 REQUIRED CONFIG)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+# calib3d: cv::undistortPoints / cv::projectPoints for the camera model.
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d)
 find_package(NLopt REQUIRED CONFIG PATHS /usr/lib/x86_64-linux-gnu/cmake/nlopt_cxx /usr/lib/aarch64-linux-gnu/cmake/nlopt_cxx)
 find_package(orocos_kdl REQUIRED)
 find_package(urdfdom REQUIRED)
