@@ -40,37 +40,66 @@ Eigen::Vector2d CameraModel::Distort(const Eigen::Vector2d& xy) const {
   return {intrinsics_.fx * xd + intrinsics_.cx, intrinsics_.fy * yd + intrinsics_.cy};
 }
 
+namespace {
+// Distortion residual and its Jacobian at normalised undistorted (x, y).
+struct DistortionEval {
+  double fx, fy, j11, j12, j21, j22, radial, radial_slope;
+};
+
+DistortionEval Evaluate(const CameraDistortion& d, double x, double y, double xd, double yd) {
+  DistortionEval e;
+  const double r2 = x * x + y * y;
+  e.radial = 1 + r2 * (d.k1 + r2 * (d.k2 + r2 * d.k3));
+  const double dradial = d.k1 + r2 * (2 * d.k2 + 3 * d.k3 * r2);  // d radial / d r2
+  e.fx = x * e.radial + 2 * d.p1 * x * y + d.p2 * (r2 + 2 * x * x) - xd;
+  e.fy = y * e.radial + d.p1 * (r2 + 2 * y * y) + 2 * d.p2 * x * y - yd;
+  e.j11 = e.radial + 2 * x * x * dradial + 2 * d.p1 * y + 6 * d.p2 * x;
+  e.j12 = 2 * x * y * dradial + 2 * d.p1 * x + 2 * d.p2 * y;
+  e.j21 = e.j12;
+  e.j22 = e.radial + 2 * y * y * dradial + 6 * d.p1 * y + 2 * d.p2 * x;
+  e.radial_slope = e.radial + 2 * r2 * dradial;  // d (r * radial) / d r
+  return e;
+}
+}  // namespace
+
 bool CameraModel::PixelToRay(const Eigen::Vector2d& uv, Eigen::Vector3d* ray_C) const {
   const auto& d = distortion_;
   // Target: distorted normalised coordinates.
   const double xd = (uv.x() - intrinsics_.cx) / intrinsics_.fx;
   const double yd = (uv.y() - intrinsics_.cy) / intrinsics_.fy;
+  if (!std::isfinite(xd) || !std::isfinite(yd)) return false;
   double x = xd, y = yd;
+  DistortionEval e = Evaluate(d, x, y, xd, yd);
   bool converged = false;
-  for (int it = 0; it < 30; ++it) {
-    const double r2 = x * x + y * y;
-    const double radial = 1 + r2 * (d.k1 + r2 * (d.k2 + r2 * d.k3));
-    const double dradial = d.k1 + r2 * (2 * d.k2 + 3 * d.k3 * r2);  // d radial / d r2
-    const double fx = x * radial + 2 * d.p1 * x * y + d.p2 * (r2 + 2 * x * x) - xd;
-    const double fy = y * radial + d.p1 * (r2 + 2 * y * y) + 2 * d.p2 * x * y - yd;
-    if (std::abs(fx) < 1e-12 && std::abs(fy) < 1e-12) {
+  // Damped Newton: halve the step while it does not reduce the residual.
+  for (int it = 0; it < 50; ++it) {
+    const double res = std::hypot(e.fx, e.fy);
+    if (res < 1e-12) {
       converged = true;
       break;
     }
-    const double j11 = radial + 2 * x * x * dradial + 2 * d.p1 * y + 6 * d.p2 * x;
-    const double j12 = 2 * x * y * dradial + 2 * d.p1 * x + 2 * d.p2 * y;
-    const double j21 = j12;
-    const double j22 = radial + 2 * y * y * dradial + 6 * d.p1 * y + 2 * d.p2 * x;
-    const double det = j11 * j22 - j12 * j21;
-    if (!(std::abs(det) > 1e-12)) return false;
-    x -= (j22 * fx - j12 * fy) / det;
-    y -= (-j21 * fx + j11 * fy) / det;
-    if (!std::isfinite(x) || !std::isfinite(y)) return false;
+    const double det = e.j11 * e.j22 - e.j12 * e.j21;
+    if (!(std::abs(det) > 1e-14)) return false;
+    const double sx = (e.j22 * e.fx - e.j12 * e.fy) / det;
+    const double sy = (-e.j21 * e.fx + e.j11 * e.fy) / det;
+    double step = 1.0;
+    bool improved = false;
+    for (int h = 0; h < 30; ++h, step *= 0.5) {
+      const DistortionEval trial = Evaluate(d, x - step * sx, y - step * sy, xd, yd);
+      if (std::hypot(trial.fx, trial.fy) < res) {
+        x -= step * sx;
+        y -= step * sy;
+        e = trial;
+        improved = true;
+        break;
+      }
+    }
+    if (!improved) return false;  // stuck at a fold: the pixel is outside the model's valid field
   }
   if (!converged) return false;
-  // The undistorted point must be where the model is one-to-one (radial factor positive).
-  const double r2 = x * x + y * y;
-  if (1 + r2 * (d.k1 + r2 * (d.k2 + r2 * d.k3)) <= 0) return false;
+  // The model must be one-to-one at the solution (radius increasing with radius), else the pixel
+  // lies beyond the fold of an over-fitted polynomial.
+  if (e.radial <= 0 || e.radial_slope <= 0) return false;
   *ray_C = Eigen::Vector3d(x, y, 1.0).normalized();
   return true;
 }
