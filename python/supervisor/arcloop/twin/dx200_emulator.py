@@ -258,6 +258,7 @@ class Dx200Emulator:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._sessions: list[threading.Thread] = []
         self._cmd_sock: socket.socket | None = None
         self._udp: socket.socket | None = None
         self._ftp_server = None
@@ -334,9 +335,10 @@ class Dx200Emulator:
     def stop(self) -> None:
         """Stops every thread and closes every socket (idempotent)."""
         self._stop.set()
-        for t in self._threads:
+        for t in self._threads + self._sessions:
             t.join(timeout=5.0)
         self._threads.clear()
+        self._sessions.clear()
         for s in (self._cmd_sock, self._udp, self._active_client):
             if s is not None:
                 try:
@@ -713,10 +715,16 @@ class Dx200Emulator:
                 continue
             except OSError:
                 break
-            with self._lock:
-                busy = self._active_client is not None
-                if not busy:
-                    self._active_client = conn
+            # a client that just left may still be closing: give it a moment before refusing
+            deadline = time.monotonic() + 0.3
+            while True:
+                with self._lock:
+                    busy = self._active_client is not None
+                    if not busy:
+                        self._active_client = conn
+                if not busy or time.monotonic() > deadline:
+                    break
+                time.sleep(0.01)
             if busy:
                 try:
                     conn.settimeout(1.0)
@@ -727,6 +735,7 @@ class Dx200Emulator:
                 continue
             t = threading.Thread(target=self._serve_client, args=(conn,), name="dx200-client", daemon=True)
             t.start()
+            self._sessions = [x for x in self._sessions if x.is_alive()] + [t]
 
     def _serve_client(self, conn: socket.socket) -> None:
         try:
@@ -734,13 +743,13 @@ class Dx200Emulator:
         except Exception:
             log.exception("command session failed")
         finally:
+            with self._lock:
+                if self._active_client is conn:
+                    self._active_client = None
             try:
                 conn.close()
             except OSError:
                 pass
-            with self._lock:
-                if self._active_client is conn:
-                    self._active_client = None
 
 
 class _Closed(Exception):
