@@ -18,6 +18,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("status", "arcloop.commands.status", "query a running daemon's status"),
     ("config", "arcloop.commands.config_cmd", "check a config file or print the config schema"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
+    ("fit", "arcloop.commands.fit", "fit the speed -> bead height model to calibration pairs"),
+    ("plan", "arcloop.commands.plan", "plan every layer of a part: heights, speeds, torch poses, joints"),
 ]
 
 DEFAULT_CELL_CONFIG = "config/cell.yaml"

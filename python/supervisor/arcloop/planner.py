@@ -408,6 +408,7 @@ class Plan:
         meta = {"format": PLAN_FORMAT, "scalars": scalars, "metadata": self.metadata}
         arrays = {name: np.asarray(getattr(self, name)) for name in self._ARRAYS}
         fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    os.chmod(tmp, 0o644)
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
@@ -457,6 +458,7 @@ class Plan:
 def _write_text_atomic(p: Path, text: str) -> None:
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    os.chmod(tmp, 0o644)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
