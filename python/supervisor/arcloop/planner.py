@@ -212,9 +212,6 @@ def path_points(cfg: PathConfig, source_dir: str = "") -> np.ndarray:
         if cfg.segments:
             pts = _resample(pts, int(cfg.segments))
     n = len(pts)
-    area = 0.5 * np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
-    if abs(area) < 1e-9:
-        raise ConfigError("path: the path encloses no area (all points on a line)")
     for i in range(n):
         a1, a2 = pts[i], pts[(i + 1) % n]
         for j in range(i + 2, n):
@@ -222,6 +219,9 @@ def path_points(cfg: PathConfig, source_dir: str = "") -> np.ndarray:
                 continue  # neighbours through the closing segment
             if _segments_intersect(a1, a2, pts[j], pts[(j + 1) % n]):
                 raise ConfigError(f"path: the path intersects itself (segment {i} crosses segment {j})")
+    area = 0.5 * np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
+    if abs(area) < 1e-9:
+        raise ConfigError("path: the path encloses no area (all points on a line)")
     return pts
 
 
@@ -408,7 +408,7 @@ class Plan:
         meta = {"format": PLAN_FORMAT, "scalars": scalars, "metadata": self.metadata}
         arrays = {name: np.asarray(getattr(self, name)) for name in self._ARRAYS}
         fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    os.chmod(tmp, 0o644)
+        os.chmod(tmp, 0o644)
         try:
             with os.fdopen(fd, "wb") as fh:
                 np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
