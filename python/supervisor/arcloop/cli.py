@@ -21,6 +21,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
     ("jbi", "arcloop.commands.jbi", "check INFORM .JBI jobs, or write a planned layer as a job"),
     ("twin", "arcloop.commands.twin", "the digital twin's parts (twin dx200: the controller emulator)"),
+    ("fit", "arcloop.commands.fit", "fit the speed -> bead height model to calibration pairs"),
+    ("plan", "arcloop.commands.plan", "plan every layer of a part: heights, speeds, torch poses, joints"),
 ]
 
 DEFAULT_CELL_CONFIG = "config/cell.yaml"
