@@ -1,6 +1,9 @@
 #include "frame_queue.h"
 
+#include <chrono>
+
 #include "arcloop/throw.h"
+#include "state_receiver.h"
 
 namespace arcloop::daemon {
 
@@ -24,8 +27,10 @@ bool FrameQueue::Push(const cv::Mat& image, double t_s, std::int64_t index) {
   image.copyTo(slot.image);  // reuses the slot's buffer when size and type match
   slot.t_s = t_s;
   slot.index = index;
+  slot.arrival_s = SteadySeconds();
   tail_.store(tail + 1, std::memory_order_release);
   pushed_.fetch_add(1, std::memory_order_relaxed);
+  Notify();
   return true;
 }
 
@@ -40,6 +45,21 @@ const Frame* FrameQueue::Front() {
     head_.store(head, std::memory_order_release);
   }
   return &slots_[head % slots_.size()];
+}
+
+void FrameQueue::Notify() {
+  // Never block the producer: if the consumer holds the lock it is about to re-check anyway.
+  std::unique_lock<std::mutex> lock(wait_mu_, std::try_to_lock);
+  wait_cv_.notify_one();
+}
+
+const Frame* FrameQueue::WaitFront(double timeout_s) {
+  if (const Frame* f = Front()) return f;
+  std::unique_lock<std::mutex> lock(wait_mu_);
+  wait_cv_.wait_for(lock, std::chrono::duration<double>(timeout_s),
+                    [this] { return tail_.load(std::memory_order_acquire) != head_.load(std::memory_order_relaxed); });
+  lock.unlock();
+  return Front();
 }
 
 void FrameQueue::Release() { head_.fetch_add(1, std::memory_order_release); }

@@ -6,7 +6,9 @@
 #include <opencv2/core.hpp>
 
 #include <atomic>
+#include <condition_variable>
 #include <cstdint>
+#include <mutex>
 #include <vector>
 
 namespace arcloop::daemon {
@@ -16,6 +18,7 @@ struct Frame {
   cv::Mat image;         ///< 8- or 16-bit, one channel
   double t_s{0.0};       ///< capture time (s) in the clock of the joint states it is fused with
   std::int64_t index{0}; ///< frame counter of the source
+  double arrival_s{0.0}; ///< host steady-clock time the frame entered the queue (s), for latency
 };
 
 enum class DropPolicy {
@@ -31,6 +34,10 @@ class FrameQueue {
 
   /// Producer: copies `image` into a slot. False when the frame was dropped (counted).
   bool Push(const cv::Mat& image, double t_s, std::int64_t index);
+  /// Wakes a consumer blocked in WaitFront.
+  void Notify();
+  /// Consumer: like Front, waiting up to timeout_s for a frame.
+  const Frame* WaitFront(double timeout_s);
   /// Consumer: the oldest frame, or nullptr when empty. Valid until the next Pop()/Release().
   const Frame* Front();
   /// Consumer: releases the frame returned by Front().
@@ -49,6 +56,9 @@ class FrameQueue {
   std::atomic<std::uint64_t> tail_{0};
   std::atomic<long> pushed_{0};
   std::atomic<long> dropped_{0};
+  // Only to sleep while empty: the producer notifies without holding it long (try-lock).
+  std::mutex wait_mu_;
+  std::condition_variable wait_cv_;
 };
 
 }  // namespace arcloop::daemon
