@@ -18,6 +18,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("status", "arcloop.commands.status", "query a running daemon's status"),
     ("config", "arcloop.commands.config_cmd", "check a config file or print the config schema"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
+    ("twin", "arcloop.commands.twin", "the digital twin: fit its plant to the real builds"),
+    ("experiment", "arcloop.commands.experiment", "run an experiment against the twin (paper-cases)"),
 ]
 
 DEFAULT_CELL_CONFIG = "config/cell.yaml"

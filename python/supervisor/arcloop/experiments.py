@@ -1,0 +1,208 @@
+"""The published study's four cases on the 45 degree tube, run in-process against the twin's plant.
+
+OC / OH: open loop, nominal speeds from the cold / hot model. CC / CH: closed loop, each
+layer's speeds solved from the previous layer's measured heights with the cold / hot model
+(DESIGN.md section 1: ``dh_d[i] = dh_nom[i] - e[i-1]``, minimise
+``||dh_d - f(v)||^2 + beta ||D v||^2`` within ``[v_min, v_max]``, nominal speeds as the
+initial guess, falling back to them when the solver fails).
+
+The nominal plan and the speed solver are small functions (:func:`nominal_tube_plan`,
+:func:`solve_speeds`) so the project's planner and optimizer can replace the stand-ins here;
+until ``arcloop build --cell twin`` exists this loop drives the plant directly (no daemon).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .twin.plant import COLD, HOT, Plant, PlantParams, PowerLaw, default_plant_params
+
+log = logging.getLogger("arcloop.experiments")
+
+CASES = ("OC", "OH", "CC", "CH")
+CASES_OF_RUN = {"OH": "OH", "CC": "CC", "CH": "CH", "OC": "OC"}
+INTERLAYER_S = 10.0          # torch return / positioner move between layers (arc off), s
+
+
+@dataclass
+class TubePlan:
+    """The nominal plan of an angled-layer tube in the flattened frame (mm).
+
+    dh_nom[k]: target increment of segment k (same every layer); desired height of layer i
+    (1-based) is ``i * dh_nom``; direction alternates, +1 first.
+    """
+
+    dh_nom: np.ndarray
+    segment_length_mm: np.ndarray
+    layers: int
+    theta_rad: float
+
+    @property
+    def n_segments(self) -> int:
+        return self.dh_nom.size
+
+    def desired(self, layer: int) -> np.ndarray:
+        return layer * self.dh_nom
+
+    def direction(self, layer: int) -> int:
+        return 1 if layer % 2 == 1 else -1
+
+
+def nominal_tube_plan(layers: int = 105, diameter_mm: float = 50.0, dh_max: float = 1.859, dh_min: float = 1.486,
+                      points: int = 50, segments: int = 48) -> TubePlan:
+    """Closed-form angled-layer geometry (DESIGN.md section 2), stand-in for ``arcloop.planner``.
+
+    Points on the tube's circle, phase chosen so the seam (segment 0) is next to the thin
+    (inner) side as in the real builds; a point's target increment is its distance to the
+    rotation axis times sin(theta).
+    """
+    theta = float(np.arcsin((dh_max - dh_min) / diameter_mm))
+    por = dh_max / np.tan(theta) - diameter_mm / 2
+    r = diameter_mm / 2
+    phi = np.pi + 2 * np.pi * (np.arange(segments) + 1.0) / points     # segment end points
+    dist = por + r * np.cos(phi)
+    dh = dist * np.sin(theta)
+    chord = 2 * r * np.sin(np.pi / points)
+    return TubePlan(dh, np.full(segments, chord), layers, theta)
+
+
+def solve_speeds(dh_target: np.ndarray, model: PowerLaw, v_min: float, v_max: float, beta: float,
+                 v0: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Speed profile for the targets; stand-in (SciPy L-BFGS-B, what the lab used).
+
+    Returns (speeds, ok). Replaced by ``arcloop.core.solve_speed_profile`` when available.
+    """
+    try:
+        from . import core  # type: ignore[attr-defined]
+        solver = getattr(core, "solve_speed_profile", None)
+    except ImportError:
+        solver = None
+    if solver is not None:
+        return _solve_core(solver, dh_target, model, v_min, v_max, beta, v0)
+    from scipy.optimize import minimize
+
+    c = float(np.exp(model.b))
+    a = model.a
+
+    def fun(v):
+        r = dh_target - c * v ** a
+        dv = np.diff(v)
+        g = -2 * r * a * c * v ** (a - 1)
+        g[:-1] -= 2 * beta * dv
+        g[1:] += 2 * beta * dv
+        return float(r @ r + beta * dv @ dv), g
+
+    x0 = np.clip(v0, v_min, v_max)
+    res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(v_min, v_max)] * x0.size,
+                   options={"maxiter": 500, "ftol": 1e-12, "gtol": 1e-9})
+    ok = bool(res.success) and np.all(np.isfinite(res.x))
+    return (np.clip(res.x, v_min, v_max) if ok else x0), ok
+
+
+def _solve_core(solver, dh_target, model, v_min, v_max, beta, v0):  # pragma: no cover - depends on `opt`
+    res = solver(np.asarray(dh_target, float), model.a, model.b, v_min, v_max, beta, v0=np.asarray(v0, float))
+    if isinstance(res, tuple):
+        v, info = res[0], (res[1] if len(res) > 1 else None)
+    elif isinstance(res, dict):
+        v, info = res.get("v", res.get("speeds")), res
+    else:
+        v, info = getattr(res, "v", getattr(res, "speeds", res)), res
+    v = np.asarray(v, dtype=float)
+    status = info.get("status") if isinstance(info, dict) else getattr(info, "status", None)
+    ok = np.all(np.isfinite(v)) and (status is None or "solved" in str(status).lower() or status == 0)
+    return (v if ok else np.clip(v0, v_min, v_max)), bool(ok)
+
+
+@dataclass
+class CaseSettings:
+    v_min: float = 3.0          # mm/s (the closed-loop bounds of the study)
+    v_max: float = 17.0
+    beta: float = 0.11
+    interlayer_s: float = INTERLAYER_S
+
+
+@dataclass
+class CaseResult:
+    case: str
+    rmse_mm: np.ndarray            # per layer, from the measured heights (as the study reports)
+    true_rmse_mm: np.ndarray       # per layer, from the plant's true heights
+    max_abs_error_mm: np.ndarray
+    speeds: np.ndarray             # (layers, segments) commanded
+    measured_error_mm: np.ndarray  # (layers, segments)
+    flagged_layers: list[int] = field(default_factory=list)
+    solver_failures: int = 0
+
+    def summary(self) -> dict:
+        return {"max_rmse_mm": float(np.max(self.rmse_mm)), "final_rmse_mm": float(self.rmse_mm[-1]),
+                "layers": int(self.rmse_mm.size)}
+
+
+def run_case(case: str, layers: int = 105, params: PlantParams | None = None, seed: int = 0,
+             plan: TubePlan | None = None, settings: CaseSettings | None = None) -> CaseResult:
+    """Builds the tube with one of the four cases against a fresh plant."""
+    if case not in CASES:
+        raise ValueError(f"case: expected one of {CASES}, got {case!r}")
+    params = params or default_plant_params()
+    s = settings or CaseSettings()
+    plan = plan or nominal_tube_plan(layers)
+    model = COLD if case[1] == "C" else HOT
+    closed = case[0] == "C"
+    v_nom = model.speed(plan.dh_nom)
+    if closed:
+        v_nom = np.clip(v_nom, s.v_min, s.v_max)
+    plant = Plant(params, plan.n_segments, plan.segment_length_mm, seed=seed)
+    n = plan.n_segments
+    meas_err = np.zeros((layers, n))
+    true_err = np.zeros((layers, n))
+    speeds = np.zeros((layers, n))
+    flagged, failures = [], 0
+    e_prev = None
+    for i in range(1, layers + 1):
+        v = v_nom
+        if closed and e_prev is not None:
+            v, ok = solve_speeds(plan.dh_nom - e_prev, model, s.v_min, s.v_max, s.beta, v_nom)
+            failures += 0 if ok else 1
+        if i > 1:
+            plant.cool(s.interlayer_s)
+        res = plant.deposit_layer(v, plan.direction(i), planned_surface_mm=plan.desired(i - 1))
+        measured = plant.measure(direction=plan.direction(i))
+        speeds[i - 1] = v
+        true_err[i - 1] = res.height_mm - plan.desired(i)
+        meas_err[i - 1] = measured - plan.desired(i)
+        e_prev = meas_err[i - 1]
+        if res.flagged:
+            flagged.append(i)
+    rmse = np.sqrt(np.mean(meas_err ** 2, axis=1))
+    return CaseResult(case, rmse, np.sqrt(np.mean(true_err ** 2, axis=1)), np.max(np.abs(meas_err), axis=1),
+                      speeds, meas_err, flagged, failures)
+
+
+def plot_rmse(results: dict[str, CaseResult], path, real: dict[str, np.ndarray] | None = None) -> None:
+    """Per-layer RMS error of the cases (log scale, as the study plots it), real runs dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .twin.plant import write_atomic
+    import io
+
+    colors = {"OC": "tab:blue", "OH": "tab:orange", "CC": "tab:green", "CH": "tab:red"}
+    fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
+    for name, r in results.items():
+        ax.plot(np.arange(1, r.rmse_mm.size + 1), r.rmse_mm, color=colors.get(name), label=f"{name} twin")
+    for name, curve in (real or {}).items():
+        ax.plot(np.arange(1, curve.size + 1), curve, "--", color=colors.get(name), alpha=0.7, label=f"{name} real")
+    ax.set_yscale("log")
+    ax.set_xlabel("layer")
+    ax.set_ylabel("RMS height error (mm)")
+    ax.set_title("45 degree bent tube: per-layer RMS error")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(ncol=2, fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())

@@ -1,0 +1,1 @@
+"""The digital twin: DX200 emulator, deposition plant, IR camera renderer."""
