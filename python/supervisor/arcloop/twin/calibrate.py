@@ -118,12 +118,13 @@ def fit_cold_calibration(path: str | Path) -> dict:
 
 # ---- replay ----------------------------------------------------------------------------
 FIT_NAMES = ("log_tau_s", "log_hot_energy_j", "speed_exponent_offset", "direction_log_gain", "start_deficit",
-             "stop_excess", "reflow", "standoff_loss_per_mm", "initial_energy_frac", "hotness_max",
+             "stop_excess", "reflow", "standoff_loss_per_mm", "initial_energy_frac",
              "start_bias_mm", "stop_bias_mm", "lag_mm")
-X0 = np.array([np.log(600.0), np.log(3e5), 0.0, 0.0, 0.2, 0.2, 0.1, 0.01, 0.2, 1.0, 0.0, 0.0, 0.0])
-LO = np.array([np.log(30.0), np.log(1e4), -0.6, -0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.3, -5.0, -5.0, -15.0])
-HI = np.array([np.log(2e4), np.log(1e8), 0.6, 0.2, 0.95, 3.0, 0.45, 0.2, 1.0, 4.0, 5.0, 5.0, 15.0])
-SCALE = np.array([1, 1, .1, .05, .2, .2, .1, .01, .2, .2, .5, .5, 1.0])
+X0 = np.array([np.log(600.0), np.log(3e5), 0.0, 0.0, 0.2, 0.2, 0.1, 0.01, 0.2, 0.0, 0.0, 0.0])
+LO = np.array([np.log(30.0), np.log(1e4), -0.6, -0.2, 0.0, 0.0, 0.0, 0.0, 0.0, -5.0, -5.0, -15.0])
+HI = np.array([np.log(2e4), np.log(1e8), 0.6, 0.2, 0.95, 3.0, 0.45, 0.2, 1.0, 5.0, 5.0, 15.0])
+SCALE = np.array([1, 1, .1, .05, .2, .2, .1, .01, .2, .5, .5, 1.0])
+HOTNESS_CAP = 3.0   # the fit may find the real tube hotter than the hot model's part (w > 1)
 
 
 def params_from_x(x: np.ndarray, base: PlantParams) -> PlantParams:
@@ -132,9 +133,9 @@ def params_from_x(x: np.ndarray, base: PlantParams) -> PlantParams:
     return dataclasses.replace(
         base, tau_s=tau, hot_energy_j=e_hot, speed_exponent_offset=float(x[2]), direction_log_gain=float(x[3]),
         start_deficit=float(x[4]), stop_excess=float(x[5]), reflow=float(x[6]), standoff_loss_per_mm=float(x[7]),
-        initial_energy_j=float(x[8]) * steady, hotness_max=float(x[9]),
-        measurement=dataclasses.replace(base.measurement, start_bias_mm=float(x[10]), stop_bias_mm=float(x[11]),
-                                        lag_mm=float(x[12])))
+        initial_energy_j=float(x[8]) * steady, hotness_max=HOTNESS_CAP,
+        measurement=dataclasses.replace(base.measurement, start_bias_mm=float(x[9]), stop_bias_mm=float(x[10]),
+                                        lag_mm=float(x[11])))
 
 
 def replay(params: PlantParams, run: RealRun, dh_nom: np.ndarray, window: int | None = None,
@@ -164,6 +165,19 @@ def replay(params: PlantParams, run: RealRun, dh_nom: np.ndarray, window: int | 
         out[i] = h_meas - (i + 1) * dh_nom
         inc[i] = res.dh_mm
     return (out, inc) if increments else out
+
+
+def replay_hotness(params: PlantParams, run: RealRun, dh_nom: np.ndarray) -> np.ndarray:
+    """The plant's hotness w at the end of every layer of a replay of the run's speeds."""
+    plant = Plant(dataclasses.replace(params, samples_per_segment=2), dh_nom.size, SEGMENT_LENGTH_MM)
+    plant.set_surface(dh_nom)
+    w = np.zeros(run.layers)
+    w[0] = plant.hotness
+    for i in range(1, run.layers):
+        plant.cool(INTERLAYER_S)
+        plant.deposit_layer(run.speed[i], int(run.direction[i]), noise=False)
+        w[i] = plant.hotness
+    return w
 
 
 def _fill(row: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
@@ -297,8 +311,10 @@ def calibrate(data_dir: str | Path, base: PlantParams | None = None, window: int
         out(f"  {name} = {getattr(params, name):.4g}")
     out(f"  measurement lag {params.measurement.lag_mm:.2f} mm; bias at arc start {params.measurement.start_bias_mm:.3f} mm, "
         f"at arc stop {params.measurement.stop_bias_mm:.3f} mm")
-    w_ss = params.hotness_max * (1 - np.exp(-params.arc_power_w * params.tau_s / params.hot_energy_j))
-    out(f"  hotness at thermal saturation (arc always on): w = {w_ss:.3f}")
+    for r in runs:
+        w = replay_hotness(params, r, dh_nom)
+        out(f"  {r.short}: hotness w after layer 5 {w[4]:.2f}, 20 {w[19]:.2f}, {r.layers} {w[-1]:.2f} "
+            "(0 = cold model, 1 = hot model)")
     report["fit"] = info
     report["quality"] = fit_quality(params, runs, dh_nom, window, out)
     if cross_validate:

@@ -13,7 +13,7 @@ into ``config/twin/plant.yaml``):
   model (the limits); ``c_v`` is the fitted deviation of the real tube from the coupons.
 - Hotness from a lumped thermal energy ``theta`` (J above ambient): it rises with the arc
   power while the arc is on and decays with time constant ``tau_s`` (Newton cooling, exact
-  for piecewise-constant power); ``w = hotness_max (1 - exp(-theta / hot_energy_j))``.
+  for piecewise-constant power); ``w = min(theta / hot_energy_j, hotness_max)``.
 - Arc-start deficit and arc-stop excess near the ends of the layer (in travel order),
   a small direction dependence, bead-to-bead noise (log-normal, correlated along the path),
   weld-pool reflow (a diffusion of the surface along the path after each layer), and a
@@ -89,10 +89,10 @@ class PlantParams:
     hot_b: float = field(HOT_B, doc="Hot model intercept b.")
     arc_power_w: float = field(1000.0, doc="Arc power into the part while the arc is on (W).", min=0.0)
     tau_s: float = field(600.0, doc="Thermal time constant of the part (s).", min=1e-3)
-    hot_energy_j: float = field(3.0e5, doc="Thermal energy scale of the hotness (J).", min=1e-3)
-    hotness_max: float = field(1.0, doc="Hotness of a part at thermal saturation: w = hotness_max (1 - exp(-theta/"
-                               "hot_energy_j)); 1 keeps the hot model as the limit, > 1 extrapolates past it.",
-                               min=0.0, max=5.0)
+    hot_energy_j: float = field(3.0e5, doc="Thermal energy at which the part is as hot as the hot model's "
+                                "(w = theta / hot_energy_j = 1) (J).", min=1e-3)
+    hotness_max: float = field(1.0, doc="Cap of the hotness w: 1 keeps the hot model as the limit; > 1 lets a part "
+                               "hotter than the hot model's part extrapolate past it.", min=0.0, max=5.0)
     initial_energy_j: float = field(0.0, doc="Thermal energy before the first layer (J above ambient).", min=0.0)
     speed_exponent_offset: float = field(0.0, doc="c_v: the real part's exponent minus the models' (0 on coupons).")
     speed_ref_mm_s: float = field(6.0, doc="Speed where the c_v correction is 1 (mm/s).", min=1e-3)
@@ -215,7 +215,7 @@ class Plant:
 
     @property
     def hotness(self) -> float:
-        return float(self.params.hotness_max * (1.0 - np.exp(-self.theta_j / self.params.hot_energy_j)))
+        return float(min(self.theta_j / self.params.hot_energy_j, self.params.hotness_max))
 
     def segment_heights(self) -> np.ndarray:
         return self.surface_mm.reshape(self.n_segments, self.sps).mean(axis=1)
@@ -311,7 +311,7 @@ class Plant:
         # lumped thermal energy while the arc is on: theta(t) = theta0 e^-t/tau + P tau (1 - e^-t/tau)
         decay = np.exp(-t_travel / p.tau_s)
         theta_t = self.theta_j * decay + p.arc_power_w * p.tau_s * (1 - decay)
-        w_travel = p.hotness_max * (1.0 - np.exp(-theta_t / p.hot_energy_j))
+        w_travel = np.minimum(theta_t / p.hot_energy_j, p.hotness_max)
         w = np.empty(self.n_samples)
         w[order] = w_travel
         start = np.empty(self.n_samples)
@@ -337,7 +337,8 @@ class Plant:
         if p.reflow > 0:
             h = self._reflow(h)
         self.surface_mm = h
-        self.theta_j = float(theta_t[-1])
+        end = float(np.exp(-duration / p.tau_s))
+        self.theta_j = float(self.theta_j * end + p.arc_power_w * p.tau_s * (1 - end))
         self.time_s += duration
         seg = self.segment_heights()
         self.history.append(seg.copy())

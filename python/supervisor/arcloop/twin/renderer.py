@@ -1,0 +1,248 @@
+"""The twin's IR camera: 16-bit frames of the arc as a FLIR A320 sees it, published over Zenoh.
+
+Frames are in the sensor's native orientation (320 wide x 240 high by default), raw counts.
+What is drawn (parameters in :class:`RendererConfig`):
+
+- background: the scene at ambient, raw counts with sensor noise;
+- the arc's hot core where the projection puts the arc point (a point on the torch axis):
+  a Gaussian core (slightly taller than wide: the arc column) plus a power-law halo, clipped
+  at the sensor's 16-bit range;
+- the bead and part glow: the freshly deposited bead behind the arc (a trail of points in
+  the camera frame) cooling with distance, and a part glow that scales with the part's hotness;
+- spatter: a few small hot droplets near the arc in some frames;
+- dropouts (frames the camera did not deliver: the index advances, nothing is published) and
+  arc-off frames (arc commanded on but not visible: short-circuits; or the arc is off).
+
+Geometry: the caller gives the arc point and the bead trail in the camera frame C (mm,
+OpenCV convention: z along the optical axis, x right, y down); they come from the emulator's
+joint states through the kinematics and the camera's hand-eye pose (``X_CW = X_WC^-1``).
+:func:`pinhole_projector` is the stand-in projection (DESIGN.md section 3 intrinsics, no
+distortion); ``camera_model_projector`` uses the project's C++ CameraModel when it is bound.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field as dc_field
+from typing import Callable, Iterator
+
+import numpy as np
+
+from ..frames import FLAG_ARC_ON, FLAG_ARC_VISIBLE, encode_frame
+
+log = logging.getLogger("arcloop.twin.renderer")
+
+Projector = Callable[[np.ndarray], np.ndarray]   # (N, 3) points in C (mm) -> (N, 2) pixels (u, v)
+
+A320_FX, A320_FY, A320_CX, A320_CY = 724.708, 722.781, 177.986, 137.794
+
+
+@dataclass
+class RendererConfig:
+    width: int = 320                      # px
+    height: int = 240                     # px
+    fps: float = 30.0                     # frames per second
+    background_counts: float = 7500.0     # raw counts of the scene at ambient
+    background_noise: float = 35.0        # std of the sensor noise (counts)
+    core_peak_counts: float = 22000.0     # core peak above background (counts)
+    core_sigma_u_px: float = 2.2          # core width (px)
+    core_sigma_v_px: float = 3.0          # core height (px)
+    halo_counts: float = 2500.0           # halo amplitude (counts)
+    halo_radius_px: float = 5.0           # halo scale (px); falls as (1 + (r/r0)^2)^-1.5
+    peak_jitter: float = 0.08             # relative frame-to-frame flicker of the core
+    glow_counts: float = 1600.0           # fresh bead just behind the arc (counts)
+    glow_decay_mm: float = 12.0           # bead glow decay with distance behind the arc (mm)
+    glow_sigma_px: float = 2.0            # bead glow width (px)
+    part_glow_counts: float = 600.0       # part glow at hotness 1 (counts), below the trail
+    spatter_per_frame: float = 0.8        # mean spatter droplets per arc-on frame
+    spatter_radius_px: float = 35.0       # spread of the spatter around the arc (px)
+    dropout_probability: float = 0.01     # a frame not delivered
+    arc_invisible_probability: float = 0.01  # an arc-on frame without a visible arc
+    saturation_counts: int = 65535
+
+
+def pinhole_projector(fx: float = A320_FX, fy: float = A320_FY, cx: float = A320_CX,
+                      cy: float = A320_CY) -> Projector:
+    """Ideal pinhole, pixel centres at integer (u, v) = (column, row)."""
+
+    def project(p_C: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(np.asarray(p_C, dtype=float))
+        z = p[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = np.c_[fx * p[:, 0] / z + cx, fy * p[:, 1] / z + cy]
+        uv[z <= 0] = np.nan
+        return uv
+
+    return project
+
+
+def camera_model_projector(camera_model) -> Projector:  # pragma: no cover - needs the flame binding
+    """A projector from the project's CameraModel binding (``Project(p_C) -> (ok, uv)``)."""
+
+    def project(p_C: np.ndarray) -> np.ndarray:
+        out = []
+        for p in np.atleast_2d(p_C):
+            res = camera_model.Project(np.asarray(p, float))
+            ok, uv = (res if isinstance(res, tuple) else (True, res))
+            out.append(uv if ok else (np.nan, np.nan))
+        return np.asarray(out, dtype=float)
+
+    return project
+
+
+@dataclass
+class Scene:
+    """What the camera sees at one instant (camera frame C, mm)."""
+
+    t_ns: int
+    arc_on: bool
+    p_C_arc: np.ndarray                                   # (3,) the arc point
+    p_C_trail: np.ndarray = dc_field(default_factory=lambda: np.zeros((0, 3)))  # (N, 3) bead behind the arc
+    trail_distance_mm: np.ndarray = dc_field(default_factory=lambda: np.zeros(0))  # (N,) behind the arc
+    hotness: float = 1.0
+    job_line: int = -1
+    layer: int = -1
+
+
+@dataclass
+class RenderedFrame:
+    pixels: np.ndarray          # (height, width) uint16
+    t_ns: int
+    index: int
+    flags: int
+    job_line: int
+    layer: int
+    arc_uv: np.ndarray | None   # where the arc was drawn (px), None if not visible
+    delivered: bool             # False: a dropout (not published)
+
+    def message(self) -> bytes:
+        return encode_frame(self.pixels, self.t_ns, self.index, self.job_line, self.layer, self.flags)
+
+
+class Renderer:
+    """Draws frames; one instance per camera (holds the frame counter and the random stream)."""
+
+    def __init__(self, config: RendererConfig | None = None, projector: Projector | None = None,
+                 seed: int = 0) -> None:
+        self.config = config or RendererConfig()
+        c = self.config
+        if not (1 <= c.width <= 4096 and 1 <= c.height <= 4096) or c.fps <= 0:
+            raise ValueError(f"renderer: bad size {c.width}x{c.height} or fps {c.fps}")
+        self.project = projector or pinhole_projector()
+        self.rng = np.random.default_rng(seed)
+        self.index = 0
+        self._u = np.arange(c.width, dtype=np.float32)[None, :]
+        self._v = np.arange(c.height, dtype=np.float32)[:, None]
+
+    def _blob(self, img: np.ndarray, u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0,
+              r0: float = 1.0, reach: float = 4.0) -> None:
+        c = self.config
+        rad = int(max(su, sv) * reach + (r0 * 6 if halo else 0)) + 2
+        ul, ur = max(int(u0) - rad, 0), min(int(u0) + rad + 1, c.width)
+        vl, vr = max(int(v0) - rad, 0), min(int(v0) + rad + 1, c.height)
+        if ul >= ur or vl >= vr:
+            return
+        du = self._u[:, ul:ur] - u0
+        dv = self._v[vl:vr, :] - v0
+        patch = amp * np.exp(-0.5 * ((du / su) ** 2 + (dv / sv) ** 2))
+        if halo:
+            patch = patch + halo * (1.0 + (du * du + dv * dv) / (r0 * r0)) ** -1.5
+        img[vl:vr, ul:ur] += patch
+
+    def render(self, scene: Scene) -> RenderedFrame:
+        """One frame of ``scene`` (advances the frame index)."""
+        c = self.config
+        idx = self.index
+        self.index += 1
+        rng = self.rng
+        img = np.full((c.height, c.width), c.background_counts, dtype=np.float32)
+        img += rng.normal(0.0, c.background_noise, img.shape).astype(np.float32)
+        arc_uv = None
+        uv = self.project(np.asarray(scene.p_C_arc, float).reshape(1, 3))[0]
+        # part glow: a broad, faint warm region around the work (scales with hotness)
+        if np.all(np.isfinite(uv)) and c.part_glow_counts > 0:
+            self._blob(img, uv[0], uv[1] + 6.0, c.part_glow_counts * float(np.clip(scene.hotness, 0, 2)),
+                       18.0, 10.0, reach=3.0)
+        # bead trail cooling behind the arc
+        if scene.p_C_trail.size:
+            tuv = self.project(scene.p_C_trail)
+            heat = c.glow_counts * np.exp(-np.asarray(scene.trail_distance_mm, float) / c.glow_decay_mm)
+            # the trail is a line: scale each blob by its share of the line so the peak is glow_counts
+            if len(tuv) > 1:
+                step = np.hypot(*np.diff(tuv, axis=0).T)
+                step = np.append(step, step[-1] if step.size else 1.0)
+                heat = heat * np.clip(np.nan_to_num(step) / (np.sqrt(2 * np.pi) * c.glow_sigma_px), 0.0, 1.0)
+            for (tu, tv), a in zip(tuv, heat):
+                if np.isfinite(tu) and np.isfinite(tv) and a > 20:
+                    self._blob(img, tu, tv, a, c.glow_sigma_px, c.glow_sigma_px, reach=3.0)
+        visible = scene.arc_on and rng.random() >= c.arc_invisible_probability and bool(np.all(np.isfinite(uv)))
+        if visible:
+            peak = c.core_peak_counts * (1.0 + c.peak_jitter * rng.standard_normal())
+            self._blob(img, uv[0], uv[1], peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts,
+                       r0=c.halo_radius_px)
+            arc_uv = uv.copy()
+            for _ in range(rng.poisson(c.spatter_per_frame)):
+                r = c.spatter_radius_px * np.sqrt(rng.random()) + 8.0
+                ang = rng.uniform(0, 2 * np.pi)
+                su = rng.uniform(0.4, 0.7)
+                self._blob(img, uv[0] + r * np.cos(ang), uv[1] + r * np.sin(ang),
+                           peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
+        pixels = np.clip(img, 0, c.saturation_counts).astype(np.uint16)
+        flags = (FLAG_ARC_ON if scene.arc_on else 0) | (FLAG_ARC_VISIBLE if visible else 0)
+        delivered = rng.random() >= c.dropout_probability
+        return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, delivered)
+
+    def frames(self, scenes: Callable[[float], Scene], duration_s: float, t0_s: float = 0.0) -> Iterator[RenderedFrame]:
+        """Frames at the configured rate for ``duration_s`` of scene time (``scenes(t_s)``)."""
+        n = int(np.floor(duration_s * self.config.fps + 1e-9))
+        for k in range(n):
+            yield self.render(scenes(t0_s + k / self.config.fps))
+
+
+class FramePublisher:
+    """Publishes rendered frames on ``arcloop/<cell>/camera/frame`` (dropouts are not sent)."""
+
+    def __init__(self, session, cell: str, block: bool = False) -> None:
+        import zenoh
+
+        from ..bus import Keys
+
+        self.key = Keys(cell).camera_frame
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pub = session.declare_publisher(self.key, congestion_control=cc)
+        self.sent = 0
+        self.dropped = 0
+
+    def publish(self, frame: RenderedFrame) -> bool:
+        if not frame.delivered:
+            self.dropped += 1
+            return False
+        self._pub.put(frame.message())
+        self.sent += 1
+        return True
+
+    def close(self) -> None:
+        if self._pub is not None:
+            self._pub.undeclare()
+            self._pub = None
+
+    def __enter__(self) -> "FramePublisher":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def run_camera(renderer: Renderer, publisher: FramePublisher, scenes: Callable[[float], Scene], duration_s: float,
+               real_time: bool = False, time_scale: float = 1.0) -> int:
+    """Renders and publishes for ``duration_s`` of scene time; paced to the clock if ``real_time``
+    (``time_scale`` > 1 runs faster than real time). Returns the frames sent."""
+    start = time.monotonic()
+    for k, frame in enumerate(renderer.frames(scenes, duration_s)):
+        if real_time:
+            due = start + (k / renderer.config.fps) / time_scale
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        publisher.publish(frame)
+    return publisher.sent

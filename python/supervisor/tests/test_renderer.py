@@ -1,0 +1,179 @@
+"""The twin's IR renderer: frames the lab's flame detector finds where the projection puts the arc,
+the frame message layout shared with C++, and publishing over Zenoh on loopback."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from arcloop import frames
+from arcloop.twin.renderer import (A320_CX, A320_CY, A320_FX, A320_FY, FramePublisher, Renderer, RendererConfig,
+                                   Scene, pinhole_projector)
+
+
+def lab_tracker(img: np.ndarray) -> tuple[float, float] | None:
+    """Independent reference: the lab's rule (DESIGN.md section 3) with SciPy's labelling."""
+    thr = max(10000.0, 0.8 * float(img.max()))
+    lab, n = ndimage.label(img > thr)          # default structure: 4-connected
+    best, best_mean = None, -1.0
+    for k in range(1, n + 1):
+        m = lab == k
+        if m.sum() > 4:
+            mean = float(img[m].mean())
+            if mean > best_mean:
+                best, best_mean = m, mean
+    if best is None:
+        return None
+    rows, cols = np.nonzero(best)
+    return float(cols.mean()), float(rows.mean())
+
+
+def scene_at(rng, t_ns: int, arc_on: bool = True) -> Scene:
+    """An arc point about 500 mm in front of the camera (as mounted), bead trailing to one side."""
+    p = np.array([rng.uniform(-60, 60), rng.uniform(-40, 40), rng.uniform(450, 550)])
+    d = np.linspace(1, 40, 20)
+    trail = p[None, :] + np.c_[-d, 0.2 * d, np.zeros_like(d)]
+    return Scene(t_ns=t_ns, arc_on=arc_on, p_C_arc=p, p_C_trail=trail, trail_distance_mm=d, hotness=1.0,
+                 job_line=7, layer=2)
+
+
+def test_frames_are_a320_size_16_bit_and_timestamped():
+    r = Renderer(seed=1)
+    f = r.render(scene_at(np.random.default_rng(0), 123))
+    assert f.pixels.shape == (240, 320) and f.pixels.dtype == np.uint16
+    assert f.t_ns == 123 and f.index == 0 and r.render(scene_at(np.random.default_rng(0), 5)).index == 1
+    frs = list(Renderer(RendererConfig(fps=25.0), seed=2).frames(lambda t: scene_at(np.random.default_rng(1), int(t * 1e9)), 2.0))
+    assert len(frs) == 50
+    assert np.allclose(np.diff([x.t_ns for x in frs]), 1e9 / 25.0, atol=1)
+
+
+def test_tracker_centroid_lands_on_the_projected_arc():
+    rng = np.random.default_rng(4)
+    cfg = RendererConfig(arc_invisible_probability=0.0, dropout_probability=0.0, spatter_per_frame=3.0)
+    r = Renderer(cfg, seed=5)
+    proj = pinhole_projector()
+    errs = []
+    for k in range(60):
+        s = scene_at(rng, k)
+        f = r.render(s)
+        c = lab_tracker(f.pixels.astype(float))
+        assert c is not None
+        uv = proj(s.p_C_arc[None, :])[0]
+        # independent projection check: pinhole with the A320 intrinsics of DESIGN.md section 3
+        assert uv[0] == pytest.approx(A320_FX * s.p_C_arc[0] / s.p_C_arc[2] + A320_CX)
+        assert uv[1] == pytest.approx(A320_FY * s.p_C_arc[1] / s.p_C_arc[2] + A320_CY)
+        errs.append(np.hypot(c[0] - uv[0], c[1] - uv[1]))
+    errs = np.array(errs)
+    assert np.median(errs) < 0.35 and errs.max() < 1.0, errs
+
+
+def test_flame_tracker_binding_if_present():
+    core = pytest.importorskip("arcloop.core")
+    if not hasattr(core, "FlameTracker"):
+        pytest.skip("arcloop.core.FlameTracker not bound on this branch yet")
+    tracker = core.FlameTracker()
+    rng = np.random.default_rng(9)
+    r = Renderer(RendererConfig(arc_invisible_probability=0.0), seed=3)
+    proj = pinhole_projector()
+    for k in range(20):
+        s = scene_at(rng, k)
+        det = tracker.track(r.render(s).pixels)
+        uv = proj(s.p_C_arc[None, :])[0]
+        u, v = (det["u"], det["v"]) if isinstance(det, dict) else (det.u, det.v)
+        assert np.hypot(u - uv[0], v - uv[1]) < 1.0
+
+
+def test_arc_off_dropouts_and_spatter():
+    rng = np.random.default_rng(0)
+    r = Renderer(RendererConfig(dropout_probability=0.05, arc_invisible_probability=0.05), seed=11)
+    fr = [r.render(scene_at(rng, k)) for k in range(600)]
+    dropped = sum(not f.delivered for f in fr)
+    invisible = sum(not (f.flags & frames.FLAG_ARC_VISIBLE) for f in fr)
+    assert 10 <= dropped <= 55 and 10 <= invisible <= 55
+    for f in fr:
+        if not f.flags & frames.FLAG_ARC_VISIBLE:
+            # no arc: nothing above the tracker's 16-bit floor (spatter only flies with the arc)
+            assert lab_tracker(f.pixels.astype(float)) is None
+    off = r.render(scene_at(rng, 0, arc_on=False))
+    assert off.flags == 0 and off.arc_uv is None and off.pixels.max() < 10000
+    # spatter: small hot specks away from the arc in some frames, never taken as the flame
+    spat = Renderer(RendererConfig(spatter_per_frame=4.0, arc_invisible_probability=0.0), seed=2)
+    found = 0
+    for k in range(30):
+        s = scene_at(rng, k)
+        f = spat.render(s)
+        lab, n = ndimage.label(f.pixels > 10000)
+        found += n > 1
+    assert found >= 5
+
+
+def test_frame_message_python_and_cpp_agree():
+    core = pytest.importorskip("arcloop.core")
+    if not hasattr(core, "decode_frame_message"):
+        pytest.skip("arcloop.core built without frame_message")
+    rng = np.random.default_rng(1)
+    px = rng.integers(0, 65535, size=(240, 320), dtype=np.uint16)
+    msg = frames.encode_frame(px, timestamp_ns=1_700_000_000_123_456_789, frame_index=99, job_line=12, layer=4,
+                              flags=frames.FLAG_ARC_ON)
+    head, out = core.decode_frame_message(msg)
+    assert head == {"version": 1, "header_size": 40, "width": 320, "height": 240, "dtype": 1,
+                    "flags": frames.FLAG_ARC_ON, "timestamp_ns": 1_700_000_000_123_456_789, "frame_index": 99,
+                    "job_line": 12, "layer": 4}
+    np.testing.assert_array_equal(out, px)
+    cmsg = core.encode_frame_message(px, 1_700_000_000_123_456_789, 99, 12, 4, frames.FLAG_ARC_ON)
+    assert cmsg == msg
+    h8, p8 = frames.decode_frame(core.encode_frame_message(px[:5, :7].astype(np.uint8), -5, 0))
+    assert h8.dtype == frames.DTYPE_UINT8 and h8.timestamp_ns == -5 and p8.shape == (5, 7)
+    with pytest.raises(ValueError, match="magic"):
+        core.decode_frame_message(b"XXXX" + msg[4:])
+    with pytest.raises(ValueError):
+        core.decode_frame_message(msg[:-1])
+
+
+def test_frame_message_rejects_malformed():
+    px = np.zeros((2, 3), np.uint16)
+    msg = frames.encode_frame(px, 0, 0)
+    assert len(msg) == 40 + 12
+    with pytest.raises(frames.FrameError, match="shorter"):
+        frames.decode_frame(msg[:10])
+    with pytest.raises(frames.FrameError, match="expected 52"):
+        frames.decode_frame(msg + b"\0")
+    with pytest.raises(frames.FrameError, match="version"):
+        frames.decode_frame(msg[:4] + b"\x02\x00" + msg[6:])
+    with pytest.raises(frames.FrameError):
+        frames.encode_frame(np.zeros((2, 2), np.float32), 0, 0)
+
+
+def test_frames_published_over_zenoh_on_loopback():
+    zenoh = pytest.importorskip("zenoh")
+    from arcloop.bus import Keys, open_session
+    from arcloop.config import ZenohConfig
+    from arcloop.netutil import free_tcp_port
+
+    port = free_tcp_port()
+    a = open_session(ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False))
+    b = open_session(ZenohConfig(mode="peer", connect=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False))
+    try:
+        got: list[bytes] = []
+        sub = b.declare_subscriber(Keys("twintest").camera_frame, lambda s: got.append(s.payload.to_bytes()))
+        time.sleep(0.5)
+        rng = np.random.default_rng(0)
+        r = Renderer(RendererConfig(dropout_probability=0.2), seed=8)
+        with FramePublisher(a, "twintest", block=True) as pub:
+            for k in range(30):
+                pub.publish(r.render(scene_at(rng, k * 33_000_000)))
+            deadline = time.monotonic() + 5
+            while len(got) < pub.sent and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert pub.sent + pub.dropped == 30 and pub.dropped > 0
+            assert len(got) == pub.sent
+        idx = [frames.decode_frame(m)[0].frame_index for m in got]
+        assert idx == sorted(idx) and len(set(idx)) == len(idx) and idx[-1] <= 29
+        head, px = frames.decode_frame(got[0])
+        assert px.shape == (240, 320) and head.job_line == 7 and head.layer == 2
+        sub.undeclare()
+    finally:
+        b.close()
+        a.close()
