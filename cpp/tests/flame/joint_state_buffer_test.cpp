@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <random>
+#include <chrono>
 #include <thread>
 
 #include "arcloop/throw.h"
@@ -60,9 +61,14 @@ TEST(JointStateBuffer, ConcurrentReadersNeverSeeTornSamples) {
   JointStateBuffer buf(64);
   std::atomic<bool> stop{false};
   std::atomic<long> checked{0}, bad{0};
+  // The writer runs until the reader has checked enough samples (a busy 2-core machine may
+  // not schedule the reader for a while), bounded in time.
   std::thread writer([&] {
-    for (int i = 0; i < 200000 && !stop; ++i) buf.Push(1e-4 * i, Ramp(1e-4 * i));
-    stop = true;
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
+    for (int i = 0; !stop; ++i) {
+      buf.Push(1e-4 * i, Ramp(1e-4 * i));
+      if ((i % 1024 == 0) && (checked.load() >= 2000 || std::chrono::steady_clock::now() > deadline)) stop = true;
+    }
   });
   std::thread reader([&] {
     std::mt19937 rng(5);

@@ -20,9 +20,10 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("report", "arcloop.commands.report", "write report.json and plots for a build folder"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
     ("jbi", "arcloop.commands.jbi", "check INFORM .JBI jobs, or write a planned layer as a job"),
-    ("twin", "arcloop.commands.twin", "the digital twin's parts (twin dx200: the controller emulator)"),
+    ("twin", "arcloop.commands.twin", "the digital twin: dx200 (controller emulator), calibrate (plant fit)"),
     ("fit", "arcloop.commands.fit", "fit the speed -> bead height model to calibration pairs"),
     ("plan", "arcloop.commands.plan", "plan every layer of a part: heights, speeds, torch poses, joints"),
+    ("experiment", "arcloop.commands.experiment", "run an experiment against the twin (paper-cases)"),
 ]
 
 DEFAULT_CELL_CONFIG = "config/cell.yaml"

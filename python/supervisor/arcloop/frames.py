@@ -1,8 +1,22 @@
-"""The camera frame message on ``arcloop/<cell>/camera/frame`` (Python side).
+"""The camera-frame message on ``arcloop/<cell>/camera/frame``: a fixed binary header + pixels.
 
-The layout is defined in ``cpp/include/arcloop/frame_message.h`` (40-byte little-endian
-header + row-major pixels); this module packs and unpacks the same bytes, and a test checks
-both sides agree byte for byte.
+One definition, mirrored byte for byte by ``cpp/include/arcloop/frame_message.h`` (the daemon
+decodes it there); ``tests/test_renderer.py`` checks both agree. Little-endian::
+
+    offset size field
+         0    4 magic          b"ALFR"
+         4    2 version        1
+         6    2 header_size    40 (pixels start here)
+         8    2 width          pixels per row
+        10    2 height         rows
+        12    1 dtype          1 = uint16, 2 = uint8
+        13    1 flags          bit 0 arc on (commanded), bit 1 arc visible in the frame
+        14    2 reserved       0
+        16    8 timestamp_ns   int64, exposure time (ns since the epoch of the sender's clock)
+        24    8 frame_index    uint64, counts every frame the camera took (gaps = dropped frames)
+        32    4 job_line       int32, controller job line running at exposure (-1 unknown)
+        36    4 layer          int32, layer being built (-1 unknown)
+        40  w*h*bytes pixels   row-major, little-endian
 """
 from __future__ import annotations
 
@@ -13,44 +27,75 @@ import numpy as np
 
 MAGIC = b"ALFR"
 VERSION = 1
-HEADER = struct.Struct("<4sHHIIQqiI")  # 40 bytes
-assert HEADER.size == 40
-FLAG_ARC_ON = 0x1
+HEADER = struct.Struct("<4sHHHHBBHqQii")
+HEADER_SIZE = HEADER.size  # 40
+DTYPE_UINT16 = 1
+DTYPE_UINT8 = 2
+FLAG_ARC_ON = 0x01
+FLAG_ARC_VISIBLE = 0x02
+_DTYPES = {DTYPE_UINT16: np.dtype("<u2"), DTYPE_UINT8: np.dtype("u1")}
+_CODES = {np.dtype("uint16"): DTYPE_UINT16, np.dtype("uint8"): DTYPE_UINT8}
+
+assert HEADER_SIZE == 40
 
 
-class FrameFormatError(ValueError):
-    pass
+class FrameError(ValueError):
+    """A frame message that does not match the layout."""
 
 
 @dataclass
-class FrameMeta:
-    index: int
-    t_ns: int          # capture time (ns) in the clock of the joint states
-    job_line: int = -1  # -1 unknown
-    flags: int = 0
+class FrameHeader:
+    width: int
+    height: int
+    dtype: int
+    flags: int
+    timestamp_ns: int
+    frame_index: int
+    job_line: int = -1
+    layer: int = -1
+    version: int = VERSION
+
+    @property
+    def arc_on(self) -> bool:
+        return bool(self.flags & FLAG_ARC_ON)
+
+    @property
+    def arc_visible(self) -> bool:
+        return bool(self.flags & FLAG_ARC_VISIBLE)
 
 
-def pack_frame(image: np.ndarray, meta: FrameMeta) -> bytes:
-    if image.ndim != 2 or image.dtype not in (np.uint8, np.uint16):
-        raise FrameFormatError(f"frame: expected a 2-D uint8 or uint16 array, got {image.dtype} {image.shape}")
-    ptype = 1 if image.dtype == np.uint8 else 2
-    h, w = image.shape
-    head = HEADER.pack(MAGIC, VERSION, ptype, w, h, meta.index, meta.t_ns, meta.job_line, meta.flags)
-    return head + np.ascontiguousarray(image, dtype=image.dtype.newbyteorder("<")).tobytes()
+def encode_frame(pixels: np.ndarray, timestamp_ns: int, frame_index: int, job_line: int = -1, layer: int = -1,
+                 flags: int = 0) -> bytes:
+    """Header + pixels of a 2-D uint16 or uint8 image (height, width)."""
+    px = np.asarray(pixels)
+    if px.ndim != 2 or px.dtype not in _CODES:
+        raise FrameError(f"pixels: expected a 2-D uint16 or uint8 array, got {px.dtype} shape {px.shape}")
+    h, w = px.shape
+    if not (1 <= w <= 65535 and 1 <= h <= 65535):
+        raise FrameError(f"pixels: size {w}x{h} out of range")
+    code = _CODES[px.dtype]
+    head = HEADER.pack(MAGIC, VERSION, HEADER_SIZE, w, h, code, flags & 0xFF, 0, int(timestamp_ns),
+                       int(frame_index), int(job_line), int(layer))
+    return head + np.ascontiguousarray(px, dtype=_DTYPES[code]).tobytes()
 
 
-def unpack_frame(data: bytes) -> tuple[np.ndarray, FrameMeta]:
-    if len(data) < HEADER.size:
-        raise FrameFormatError(f"frame: {len(data)} bytes is shorter than the {HEADER.size}-byte header")
-    magic, version, ptype, w, h, index, t_ns, line, flags = HEADER.unpack_from(data)
+def decode_frame(data: bytes | bytearray | memoryview) -> tuple[FrameHeader, np.ndarray]:
+    """(header, pixels) of a frame message; FrameError says what is wrong."""
+    buf = memoryview(data).cast("B")
+    if buf.nbytes < HEADER_SIZE:
+        raise FrameError(f"frame message: {buf.nbytes} bytes, shorter than the {HEADER_SIZE}-byte header")
+    magic, version, hsize, w, h, code, flags, _, ts, idx, line, layer = HEADER.unpack_from(buf, 0)
     if magic != MAGIC:
-        raise FrameFormatError(f"frame: bad magic {magic!r}")
+        raise FrameError(f"frame message: bad magic {magic!r}, expected {MAGIC!r}")
     if version != VERSION:
-        raise FrameFormatError(f"frame: version {version}, expected {VERSION}")
-    if ptype not in (1, 2):
-        raise FrameFormatError(f"frame: pixel type {ptype}, expected 1 (uint8) or 2 (uint16)")
-    dtype = np.uint8 if ptype == 1 else np.dtype("<u2")
-    if len(data) != HEADER.size + w * h * ptype:
-        raise FrameFormatError(f"frame: {len(data)} bytes, expected {HEADER.size + w * h * ptype} for {w}x{h}")
-    img = np.frombuffer(data, dtype=dtype, offset=HEADER.size).reshape(h, w)
-    return img, FrameMeta(index, t_ns, line, flags)
+        raise FrameError(f"frame message: version {version}, this reader knows {VERSION}")
+    if hsize < HEADER_SIZE:
+        raise FrameError(f"frame message: header_size {hsize} < {HEADER_SIZE}")
+    if code not in _DTYPES:
+        raise FrameError(f"frame message: unknown dtype code {code}")
+    dt = _DTYPES[code]
+    need = hsize + w * h * dt.itemsize
+    if buf.nbytes != need:
+        raise FrameError(f"frame message: {buf.nbytes} bytes, expected {need} for {w}x{h} {dt.name}")
+    px = np.frombuffer(buf, dtype=dt, count=w * h, offset=hsize).reshape(h, w)
+    return FrameHeader(w, h, code, flags, ts, idx, line, layer, version), px
