@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include "arcloop/frame_message.h"
 #include "arcloop/log.h"
 #include "arcloop/throw.h"
 #include "arcloop/version.h"
@@ -12,6 +13,7 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     : bus_(bus), config_(std::move(config)), keys_(config_.cell), started_(std::chrono::steady_clock::now()) {
   robot_state_pub_ = bus_.DeclarePublisher(keys_.RobotState(), Delivery::kBestEffort);
   stats_pub_ = bus_.DeclarePublisher(keys_.DaemonStats(), Delivery::kBestEffort);
+  StartMeasurement();
   const auto& controller = config_.raw.at("controller");
   state_receiver_ = std::make_unique<StateReceiver>(
       controller.at("state_host").get<std::string>(), controller.at("state_port").get<int>(),
@@ -21,6 +23,15 @@ Daemon::Daemon(Bus& bus, CellConfig config)
   telemetry_ = std::thread([this] { TelemetryLoop(); });
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonStatus(), [this](const Query&) {
     return QueryAnswer{Status().dump()};
+  }));
+  declarations_.push_back(bus_.DeclareQueryable(keys_.Root() + "/daemon/layer", [this](const Query& q) {
+    nlohmann::json spec;
+    try {
+      spec = nlohmann::json::parse(q.payload);
+    } catch (const nlohmann::json::exception& e) {
+      throw InvalidArgument(std::string("layer: not JSON: ") + e.what());
+    }
+    return QueryAnswer{monitor_->BeginLayer(spec).dump()};
   }));
   declarations_.push_back(bus_.DeclareQueryable(keys_.SpeedPlan(), [this](const Query& q) {
     nlohmann::json request;
@@ -49,10 +60,58 @@ nlohmann::json Daemon::Status() const {
           {"state_port", state_port()},
           {"state_packets", state_receiver_ ? state_receiver_->packets() : 0},
           {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0},
-          {"speed_plans", speed_service_.solved()}};
+          {"speed_plans", speed_service_.solved()},
+          {"bad_frames", bad_frames_.load()},
+          {"measurement", monitor_ ? monitor_->Stats() : nlohmann::json()}};
+}
+
+void Daemon::StartMeasurement() {
+  const auto& cam = config_.raw.at("camera");
+  const auto& he_r = cam.at("hand_eye_rotation");
+  const auto& he_p = cam.at("hand_eye_translation_mm");
+  Eigen::Isometry3d X_FC = Eigen::Isometry3d::Identity();
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) X_FC.linear()(r, c) = he_r[r][c].get<double>();
+    X_FC.translation()[r] = he_p[r].get<double>();
+  }
+  const auto& dist = cam.at("distortion");
+  const CameraModel camera(
+      CameraIntrinsics{cam.at("fx").get<double>(), cam.at("fy").get<double>(), cam.at("cx").get<double>(),
+                       cam.at("cy").get<double>()},
+      CameraDistortion{dist[0].get<double>(), dist[1].get<double>(), dist[2].get<double>(), dist[3].get<double>(),
+                       dist[4].get<double>()},
+      cam.at("width").get<int>(), cam.at("height").get<int>(), X_FC);
+  const std::string urdf = config_.raw.at("_urdf").get<std::string>();
+  const CellModel cell = CellModel::FromUrdfFile(urdf);
+  const auto& src = cam.at("source");
+  const std::string kind = src.at("kind").get<std::string>();
+  LayerMonitorOptions options;
+  // The twin stamps frames and state packets with its simulated controller clock.
+  options.clock = kind == "twin" ? FusionClock::kController : FusionClock::kHost;
+  options.rotation_deg = src.at("rotation_deg").get<int>();
+  monitor_ = std::make_unique<LayerMonitor>(bus_, keys_, cell, camera, options);
+  if (kind == "twin") {
+    frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this](const Sample& s) {
+      FrameHeader h;
+      cv::Mat pixels;
+      if (DecodeFrameMessage(s.payload, &h, &pixels) != FrameDecodeStatus::kOk) {
+        bad_frames_.fetch_add(1);
+        return;
+      }
+      monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index));
+    });
+  } else if (kind == "files") {
+    camera_source_ = OpenFolderSource(src.at("uri").get<std::string>(), src.at("fps").get<double>(), true,
+                                      monitor_->queue());
+  } else {
+    camera_source_ = OpenVideoCaptureSource(src.at("uri").get<std::string>(), monitor_->queue());
+  }
+  Log(LogLevel::kInfo, "camera source: ", kind, kind == "twin" ? " (" + keys_.CameraFrame() + ")" : "",
+      "; cell model ", urdf);
 }
 
 void Daemon::OnState(double t_host_s, const Dx200State& state) {
+  if (monitor_) monitor_->OnState(t_host_s, state);
   std::unique_lock<std::mutex> lock(latest_mu_, std::try_to_lock);
   if (!lock.owns_lock()) return;
   latest_ = state;
@@ -112,6 +171,9 @@ void Daemon::Stop() {
   stop_cv_.notify_all();
   if (telemetry_.joinable()) telemetry_.join();
   if (state_receiver_) state_receiver_->Stop();
+  if (frame_subscription_) frame_subscription_->Undeclare();
+  if (camera_source_) camera_source_->Stop();
+  if (monitor_) monitor_->Stop();
   // Token first, so peers see the daemon go before its services stop answering.
   for (auto it = declarations_.rbegin(); it != declarations_.rend(); ++it) (*it)->Undeclare();
   declarations_.clear();

@@ -15,6 +15,8 @@
 #include "arcloop/bus.h"
 #include "arcloop/dx200_state.h"
 #include "cell_config.h"
+#include "camera_source.h"
+#include "layer_monitor.h"
 #include "speed_service.h"
 #include "state_receiver.h"
 
@@ -37,6 +39,8 @@ class Daemon {
   int state_port() const { return state_receiver_ ? state_receiver_->port() : 0; }
 
  private:
+  // Camera model, cell model, measurement path and frame source from the config.
+  void StartMeasurement();
   // Real-time: called on the state thread for every packet. Never blocks.
   void OnState(double t_host_s, const Dx200State& state);
   // Non-real-time: publishes robot state (<= 50 Hz) and stats (1 Hz).
@@ -49,8 +53,12 @@ class Daemon {
   std::vector<std::unique_ptr<Declaration>> declarations_;
   std::unique_ptr<Publisher> robot_state_pub_;
   std::unique_ptr<Publisher> stats_pub_;
-  std::unique_ptr<StateReceiver> state_receiver_;
   SpeedService speed_service_;
+  std::unique_ptr<LayerMonitor> monitor_;        // before the receivers that feed it
+  std::unique_ptr<Declaration> frame_subscription_;
+  std::unique_ptr<CameraSource> camera_source_;
+  std::unique_ptr<StateReceiver> state_receiver_;
+  std::atomic<long> bad_frames_{0};
 
   // Latest controller state: written by the state thread (try-lock: a busy slot skips one
   // packet rather than block), read by the telemetry thread.

@@ -141,4 +141,7 @@ def cell_config_json(path: str) -> str:
     data = schema.to_dict(cfg)
     data["_digest"] = schema.digest(cfg)
     data["_source"] = str(Path(path).resolve())
+    from .paths import repo_path
+
+    data["_urdf"] = str(repo_path(cfg.urdf))
     return json.dumps(data)

@@ -1,0 +1,419 @@
+#include "layer_monitor.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "arcloop/log.h"
+#include "arcloop/throw.h"
+#include "state_receiver.h"
+
+namespace arcloop::daemon {
+
+// Everything the frame thread needs for one layer, allocated by the thread that arms it.
+struct LayerMonitor::ActiveLayer {
+  int layer{-1};
+  std::string job;
+  std::vector<int> segment_of_line;  // index: job line; -1 = not a welding segment
+  PolarFlattening flattening;
+  double height_offset{0.0};
+  std::unique_ptr<HeightEstimator> estimator;  // with this part's X_SP
+  SegmentAggregator aggregator;
+  long frames{0};
+  long observations{0};
+  double armed_at{0.0};
+  double ended_at{0.0};       // host time the frame thread saw the job end
+  ActiveLayer(int n, const SegmentAggregatorOptions& o) : aggregator(n, o) {}
+};
+
+namespace {
+
+Eigen::Vector3d Vec3(const nlohmann::json& j, const char* name) {
+  ARCLOOP_THROW_UNLESS(j.is_array() && j.size() == 3, "layer: '", name, "' must be [x, y, z]");
+  return {j[0].get<double>(), j[1].get<double>(), j[2].get<double>()};
+}
+
+double Percentile(std::vector<float>& v, double p) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  const size_t k = std::min(v.size() - 1, static_cast<size_t>(p * (v.size() - 1) + 0.5));
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(k), v.end());
+  return v[k];
+}
+
+nlohmann::json NumberOrNull(double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); }
+
+Eigen::Isometry3d Pose4x4(const nlohmann::json& j, const char* name) {
+  ARCLOOP_THROW_UNLESS(j.is_array() && j.size() == 4, "layer: '", name, "' must be a 4x4 matrix");
+  Eigen::Matrix4d m;
+  for (int r = 0; r < 4; ++r) {
+    ARCLOOP_THROW_UNLESS(j[r].is_array() && j[r].size() == 4, "layer: '", name, "' must be a 4x4 matrix");
+    for (int c = 0; c < 4; ++c) m(r, c) = j[r][c].get<double>();
+  }
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.matrix() = m;
+  ARCLOOP_THROW_UNLESS((X.linear() * X.linear().transpose() - Eigen::Matrix3d::Identity()).norm() < 1e-6,
+                       "layer: '", name, "' is not a rigid transform");
+  return X;
+}
+
+}  // namespace
+
+double PolarFlattening::Height(const Eigen::Vector3d& p) const {
+  const Eigen::Vector3d u = axis_P.normalized();
+  Eigen::Vector3d ex = Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitX().dot(u) * u;
+  if (ex.norm() < 1e-9) ex = Eigen::Vector3d::UnitZ() - Eigen::Vector3d::UnitZ().dot(u) * u;
+  ex.normalize();
+  const Eigen::Vector3d ez = ex.cross(u);
+  const Eigen::Vector3d d = p - p_PA_P;
+  const double x = d.dot(ex), z = d.dot(ez);
+  if (theta == 0.0 || z < 0.0) return p.z();
+  const double r = std::hypot(x, z), phi = std::atan2(z, x);
+  return base_thickness + r * phi * (std::sin(theta) / theta);
+}
+
+LayerMonitor::LayerMonitor(Bus& bus, const Keys& keys, const CellModel& cell, const CameraModel& camera,
+                           const LayerMonitorOptions& options)
+    : bus_(bus),
+      keys_(keys),
+      options_(options),
+      queue_(options.queue_capacity, options.drop_policy),
+      joints_(1024),
+      tracker_(options.tracker),
+      cell_(cell),
+      camera_(camera),
+      line_t_(new std::atomic<double>[kTimeline]),
+      line_v_(new std::atomic<int>[kTimeline]),
+      line_seq_(new std::atomic<std::uint64_t>[kTimeline]),
+      obs_ring_(static_cast<size_t>(options.observation_ring)),
+      latency_(new std::atomic<float>[kStages * kLatencyRing]) {
+  options_.aggregation.Validate();
+  for (int i = 0; i < kTimeline; ++i) {
+    line_t_[i] = 0.0;
+    line_v_[i] = -1;
+    line_seq_[i] = 0;
+  }
+  for (int i = 0; i < kStages * kLatencyRing; ++i) latency_[i] = 0.0f;
+  if (options_.publish_observations)
+    observation_pub_ = bus_.DeclarePublisher(keys_.FlameObservation(), Delivery::kBestEffort);
+  heights_queryable_ = bus_.DeclareQueryable(keys_.Root() + "/layer/*/heights", [this](const Query& q) {
+    // key: arcloop/<cell>/layer/<n>/heights
+    const std::string prefix = keys_.Root() + "/layer/";
+    ARCLOOP_THROW_UNLESS(q.key.rfind(prefix, 0) == 0, "heights: unexpected key ", q.key);
+    const std::string rest = q.key.substr(prefix.size());
+    const int layer = std::atoi(rest.substr(0, rest.find('/')).c_str());
+    auto h = Heights(layer);
+    if (!h) throw std::runtime_error("layer " + std::to_string(layer) + ": no heights (not finished or too old)");
+    return QueryAnswer{h->dump()};
+  });
+  frame_thread_ = std::thread([this] { FrameLoop(); });
+  publish_thread_ = std::thread([this] { PublishLoop(); });
+}
+
+LayerMonitor::~LayerMonitor() { Stop(); }
+
+void LayerMonitor::Stop() {
+  if (stop_.exchange(true)) return;
+  queue_.Notify();
+  publish_cv_.notify_all();
+  if (frame_thread_.joinable()) frame_thread_.join();
+  if (publish_thread_.joinable()) publish_thread_.join();
+  if (heights_queryable_) heights_queryable_->Undeclare();
+  if (observation_pub_) observation_pub_->Undeclare();
+  delete pending_.exchange(nullptr);
+  delete finished_.exchange(nullptr);
+}
+
+// ---- state thread --------------------------------------------------------------------------
+
+void LayerMonitor::OnState(double t_host_s, const Dx200State& s) {
+  const double t = options_.clock == FusionClock::kController ? s.clock * 1e-3 : t_host_s;
+  CellJoints q;
+  q.segment<6>(0) = s.Robot1Rad();
+  q.segment<6>(6) = s.Robot2Rad();
+  q.segment<2>(12) = s.StationRad();
+  joints_.Push(t, q);
+  const std::uint64_t i = line_head_.load(std::memory_order_relaxed);
+  const int slot = static_cast<int>(i % kTimeline);
+  line_seq_[slot].store(2 * i + 1, std::memory_order_release);  // odd: being written
+  line_t_[slot].store(t, std::memory_order_relaxed);
+  line_v_[slot].store(s.running() ? s.job_line : -1, std::memory_order_relaxed);
+  line_seq_[slot].store(2 * i + 2, std::memory_order_release);
+  line_head_.store(i + 1, std::memory_order_release);
+
+  const bool running = s.running();
+  const int armed = armed_layer_.load(std::memory_order_acquire);
+  if (armed >= 0) {
+    if (running) saw_running_.store(true, std::memory_order_release);
+    else if (prev_running_ && saw_running_.load(std::memory_order_acquire)) {
+      ended_at_.store(t, std::memory_order_relaxed);
+      ended_layer_.store(armed, std::memory_order_release);
+      armed_layer_.store(-1, std::memory_order_release);
+      saw_running_.store(false, std::memory_order_release);
+    }
+  }
+  prev_running_ = running;
+}
+
+int LayerMonitor::JobLineAt(double t) const {
+  const std::uint64_t head = line_head_.load(std::memory_order_acquire);
+  const std::uint64_t n = std::min<std::uint64_t>(head, kTimeline - 1);
+  for (std::uint64_t k = 1; k <= n; ++k) {
+    const std::uint64_t i = head - k;
+    const int slot = static_cast<int>(i % kTimeline);
+    const std::uint64_t seq = line_seq_[slot].load(std::memory_order_acquire);
+    const double ts = line_t_[slot].load(std::memory_order_relaxed);
+    const int v = line_v_[slot].load(std::memory_order_relaxed);
+    if (line_seq_[slot].load(std::memory_order_acquire) != seq || seq != 2 * i + 2) return -1;  // overwritten
+    if (ts <= t) return v;
+  }
+  return -1;
+}
+
+// ---- bus thread: arming a layer ----------------------------------------------------------------
+
+nlohmann::json LayerMonitor::BeginLayer(const nlohmann::json& spec) {
+  ARCLOOP_THROW_UNLESS(spec.is_object(), "layer: expected a JSON object");
+  for (const char* k : {"layer", "job", "segment_lines", "axis_point_mm", "axis_dir", "layer_angle_rad",
+                        "base_thickness_mm", "X_SP"})
+    ARCLOOP_THROW_UNLESS(spec.contains(k), "layer: '", k, "' is required");
+  const auto& lines = spec.at("segment_lines");
+  ARCLOOP_THROW_UNLESS(lines.is_array() && !lines.empty(), "layer: 'segment_lines' must be a non-empty array");
+  const std::string main_job = spec.at("job").get<std::string>();
+  auto layer = std::make_unique<ActiveLayer>(static_cast<int>(lines.size()), options_.aggregation);
+  layer->layer = spec.at("layer").get<int>();
+  layer->job = main_job;
+  for (size_t k = 0; k < lines.size(); ++k) {
+    ARCLOOP_THROW_UNLESS(lines[k].is_array() && lines[k].size() == 2, "layer: segment_lines[", k,
+                         "] must be [job, line]");
+    const int line = lines[k][1].get<int>();
+    ARCLOOP_THROW_UNLESS(line >= 0 && line < 100000, "layer: segment_lines[", k, "] line ", line, " out of range");
+    if (static_cast<int>(layer->segment_of_line.size()) <= line) layer->segment_of_line.resize(line + 1, -1);
+    layer->segment_of_line[line] = static_cast<int>(k);
+  }
+  layer->flattening.p_PA_P = Vec3(spec.at("axis_point_mm"), "axis_point_mm");
+  layer->flattening.axis_P = Vec3(spec.at("axis_dir"), "axis_dir");
+  ARCLOOP_THROW_UNLESS(layer->flattening.axis_P.norm() > 1e-9, "layer: 'axis_dir' must not be zero");
+  layer->flattening.axis_P.normalize();
+  layer->flattening.theta = spec.at("layer_angle_rad").get<double>();
+  layer->flattening.base_thickness = spec.at("base_thickness_mm").get<double>();
+  layer->height_offset = spec.value("height_offset_mm", 0.0);
+  HeightEstimatorOptions ho = options_.height;
+  ho.X_SP = Pose4x4(spec.at("X_SP"), "X_SP");
+  ho.base_thickness = 0.0;  // heights are flattened with PolarFlattening (the planner's convention)
+  ho.height_offset = 0.0;
+  layer->estimator = std::make_unique<HeightEstimator>(cell_, camera_, ho);
+  layer->armed_at = SteadySeconds();
+  // Hand over; a layer armed but never started is replaced (and freed here).
+  delete pending_.exchange(layer.release(), std::memory_order_acq_rel);
+  saw_running_.store(false, std::memory_order_release);
+  ended_layer_.store(-1, std::memory_order_release);
+  armed_layer_.store(spec.at("layer").get<int>(), std::memory_order_release);
+  queue_.Notify();
+  return {{"armed", spec.at("layer")}, {"segments", lines.size()}};
+}
+
+std::optional<nlohmann::json> LayerMonitor::Heights(int layer) const {
+  std::lock_guard<std::mutex> lock(heights_mu_);
+  auto it = heights_.find(layer);
+  if (it == heights_.end()) return std::nullopt;
+  return it->second;
+}
+
+// ---- frame thread ------------------------------------------------------------------------------
+
+void LayerMonitor::RecordLatency(int stage, double seconds) {
+  const std::uint64_t i = latency_count_[stage].fetch_add(1, std::memory_order_relaxed);
+  latency_[stage * kLatencyRing + static_cast<int>(i % kLatencyRing)].store(static_cast<float>(seconds),
+                                                                            std::memory_order_relaxed);
+}
+
+void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
+  const double t0 = SteadySeconds();
+  RecordLatency(0, t0 - frame.arrival_s);
+  const cv::Mat* image = &frame.image;
+  if (options_.rotation_deg != 0) {
+    // Undo the source's clockwise rotation (the buffer is reused frame to frame).
+    const int code = options_.rotation_deg == 90    ? cv::ROTATE_90_COUNTERCLOCKWISE
+                     : options_.rotation_deg == 180 ? cv::ROTATE_180
+                                                    : cv::ROTATE_90_CLOCKWISE;
+    cv::rotate(frame.image, rotated_, code);
+    image = &rotated_;
+  }
+  FlameDetection det;
+  const FlameStatus fs = tracker_.Detect(*image, &det);
+  const double t1 = SteadySeconds();
+  RecordLatency(1, t1 - t0);
+  frames_processed_.fetch_add(1, std::memory_order_relaxed);
+  Observation obs;
+  obs.t = frame.t_s;
+  obs.frame = frame.index;
+  if (fs == FlameStatus::kDetected) {
+    detections_.fetch_add(1, std::memory_order_relaxed);
+    obs.u = det.u;
+    obs.v = det.v;
+    obs.area = det.area;
+    obs.status = 1;
+    if (layer != nullptr) {
+      obs.layer = layer->layer;
+      const int line = JobLineAt(frame.t_s);
+      const int seg = (line >= 0 && line < static_cast<int>(layer->segment_of_line.size()))
+                          ? layer->segment_of_line[line]
+                          : -1;
+      HeightObservation h;
+      const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), frame.t_s, joints_,
+                                                           LayerFlattening{}, &h, options_.max_joint_gap_s);
+      if (hs == HeightStatus::kNoJointState) no_joints_.fetch_add(1, std::memory_order_relaxed);
+      if (hs == HeightStatus::kOk || hs == HeightStatus::kPoorQuality) {
+        obs.height = layer->flattening.Height(h.p_PF_P) - layer->height_offset;
+        h.height = obs.height;
+        obs.quality = h.ray_axis_distance;
+        obs.status = hs == HeightStatus::kOk ? 2 : 3;
+        if (seg >= 0) {
+          obs.segment = seg;
+          layer->aggregator.Add(seg, h.height, h.ray_axis_distance);
+          ++layer->observations;
+          heights_ok_.fetch_add(1, std::memory_order_relaxed);
+        } else {
+          no_segment_.fetch_add(1, std::memory_order_relaxed);
+        }
+      }
+      ++layer->frames;
+    }
+  }
+  if (layer == nullptr) frames_between_layers_.fetch_add(1, std::memory_order_relaxed);
+  RecordLatency(2, SteadySeconds() - t1);
+  RecordLatency(3, SteadySeconds() - frame.arrival_s);
+  if (observation_pub_) {
+    const std::uint64_t tail = obs_tail_.load(std::memory_order_relaxed);
+    if (tail - obs_head_.load(std::memory_order_acquire) < obs_ring_.size()) {
+      obs_ring_[tail % obs_ring_.size()] = obs;
+      obs_tail_.store(tail + 1, std::memory_order_release);
+    } else {
+      observations_dropped_.fetch_add(1, std::memory_order_relaxed);
+    }
+  }
+}
+
+void LayerMonitor::FrameLoop() {
+  while (!stop_.load(std::memory_order_relaxed)) {
+    if (ActiveLayer* next = pending_.exchange(nullptr, std::memory_order_acq_rel)) {
+      if (active_) {
+        // A new layer before the old one ended (a job that never ran): publish what it has.
+        delete finished_.exchange(active_.release(), std::memory_order_acq_rel);
+        publish_cv_.notify_all();
+      }
+      active_.reset(next);
+      tracker_.Reset();
+    }
+    const Frame* f = queue_.WaitFront(0.005);
+    const int ended = ended_layer_.load(std::memory_order_acquire);
+    if (active_ && ended == active_->layer) {
+      const double end_t = ended_at_.load(std::memory_order_relaxed);
+      if (active_->ended_at == 0.0) active_->ended_at = SteadySeconds();
+      // Finish once the frames of the job are in: a frame after the end, or a quiet grace time.
+      const bool late_frame = f != nullptr && f->t_s > end_t;
+      const bool quiet = f == nullptr && SteadySeconds() - active_->ended_at > options_.finish_grace_s;
+      if (late_frame || quiet) {
+        ended_layer_.store(-1, std::memory_order_release);
+        delete finished_.exchange(active_.release(), std::memory_order_acq_rel);
+        publish_cv_.notify_all();
+      }
+    }
+    if (f == nullptr) continue;
+    ProcessFrame(*f, active_.get());
+    queue_.Release();
+    if (options_.publish_observations) publish_cv_.notify_all();
+  }
+}
+
+// ---- publish thread ----------------------------------------------------------------------------
+
+void LayerMonitor::PublishLoop() {
+  for (;;) {
+    {
+      std::unique_lock<std::mutex> lock(publish_mu_);
+      publish_cv_.wait_for(lock, std::chrono::milliseconds(20));
+    }
+    const bool stopping = stop_.load();
+    // Observations at frame rate (best effort).
+    std::uint64_t head = obs_head_.load(std::memory_order_relaxed);
+    const std::uint64_t tail = obs_tail_.load(std::memory_order_acquire);
+    for (; head < tail; ++head) {
+      const Observation& o = obs_ring_[head % obs_ring_.size()];
+      nlohmann::json j = {{"t", o.t}, {"frame", o.frame}, {"layer", o.layer}, {"status", o.status}};
+      if (o.status >= 1) {
+        j["u"] = o.u;
+        j["v"] = o.v;
+        j["area"] = o.area;
+      }
+      if (o.status >= 2) {
+        j["height_mm"] = o.height;
+        j["quality_mm"] = o.quality;
+        j["segment"] = o.segment;
+      }
+      if (observation_pub_) observation_pub_->Put(j.dump());
+    }
+    obs_head_.store(head, std::memory_order_release);
+    // Finished layers (reliable).
+    if (ActiveLayer* done = finished_.exchange(nullptr, std::memory_order_acq_rel)) {
+      std::unique_ptr<ActiveLayer> layer(done);
+      const std::vector<SegmentHeight> result = layer->aggregator.Finish();
+      nlohmann::json h = nlohmann::json::array(), count = nlohmann::json::array(),
+                     spread = nlohmann::json::array(), missing = nlohmann::json::array(),
+                     rejected = nlohmann::json::array(), poor = nlohmann::json::array();
+      int n_missing = 0;
+      for (const auto& s : result) {
+        h.push_back(NumberOrNull(s.height));
+        count.push_back(s.count);
+        spread.push_back(NumberOrNull(s.spread));
+        missing.push_back(s.missing);
+        rejected.push_back(s.rejected);
+        poor.push_back(s.poor);
+        n_missing += s.missing ? 1 : 0;
+      }
+      nlohmann::json msg = {{"layer", layer->layer},  {"job", layer->job},          {"segments", result.size()},
+                            {"height_mm", h},         {"count", count},             {"spread_mm", spread},
+                            {"missing", missing},     {"missing_segments", n_missing}, {"rejected", rejected},
+                            {"poor", poor},           {"frames", layer->frames},    {"observations", layer->observations}};
+      {
+        std::lock_guard<std::mutex> lock(heights_mu_);
+        heights_[layer->layer] = msg;
+        while (static_cast<int>(heights_.size()) > options_.keep_layers) heights_.erase(heights_.begin());
+      }
+      layers_finished_.fetch_add(1);
+      bus_.Put(keys_.LayerHeights(layer->layer), msg.dump(), Delivery::kReliable);
+      Log(LogLevel::kInfo, "layer ", layer->layer, ": heights published (", layer->observations, " observations in ",
+          layer->frames, " frames, ", n_missing, " of ", result.size(), " segments missing)");
+    }
+    if (stopping) return;
+  }
+}
+
+nlohmann::json LayerMonitor::Stats() const {
+  static const char* kNames[kStages] = {"queue_wait", "tracking", "height", "total"};
+  nlohmann::json lat;
+  for (int s = 0; s < kStages; ++s) {
+    const std::uint64_t n = std::min<std::uint64_t>(latency_count_[s].load(), kLatencyRing);
+    std::vector<float> v(n);
+    for (std::uint64_t i = 0; i < n; ++i) v[i] = latency_[s * kLatencyRing + static_cast<int>(i)].load();
+    lat[kNames[s]] = {{"p50_us", Percentile(v, 0.5) * 1e6},
+                      {"p90_us", Percentile(v, 0.9) * 1e6},
+                      {"p99_us", Percentile(v, 0.99) * 1e6},
+                      {"samples", n}};
+  }
+  return {{"frames_in", queue_.pushed() + queue_.dropped()},
+          {"frames_processed", frames_processed_.load()},
+          {"frames_dropped", queue_.dropped()},
+          {"detections", detections_.load()},
+          {"heights", heights_ok_.load()},
+          {"no_segment", no_segment_.load()},
+          {"no_joint_state", no_joints_.load()},
+          {"frames_between_layers", frames_between_layers_.load()},
+          {"observations_dropped", observations_dropped_.load()},
+          {"layers_finished", layers_finished_.load()},
+          {"joint_states", joints_.pushed()},
+          {"latency", lat}};
+}
+
+}  // namespace arcloop::daemon
