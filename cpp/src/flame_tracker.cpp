@@ -74,6 +74,8 @@ FlameTracker::FlameTracker(const FlameTrackerOptions& options) : options_(option
   mask_.create(options_.max_height, options_.max_width, CV_8UC1);
   labels_.create(options_.max_height, options_.max_width, CV_32SC1);
   components_.resize(kMaxComponents + 1);
+  column_any_.resize(options_.max_width);
+  row_max_.resize(options_.max_height);
 }
 
 void FlameTracker::Reset() {
@@ -83,10 +85,15 @@ void FlameTracker::Reset() {
 }
 
 template <typename Pixel>
-void FlameTracker::Accumulate(const cv::Mat& frame_roi, const cv::Mat& labels, int n_labels) {
-  const int n = std::min(n_labels - 1, kMaxComponents);
+int FlameTracker::Accumulate(const cv::Mat& frame_rect, const cv::Mat& labels, int n_labels, int base, int ox,
+                             int oy) {
+  // Labels 1..n_labels-1 of this rectangle become components base+1 ..; beyond kMaxComponents
+  // they are dropped (counted).
+  const int n = std::min(n_labels - 1, kMaxComponents - base);
+  if (n < n_labels - 1) stats_.labels_dropped += static_cast<std::uint64_t>(n_labels - 1 - std::max(n, 0));
+  if (n <= 0) return 0;
   for (int l = 1; l <= n; ++l) {
-    Component& c = components_[l];
+    Component& c = components_[base + l];
     c.area = 0;
     c.x0 = std::numeric_limits<int>::max();
     c.y0 = std::numeric_limits<int>::max();
@@ -95,66 +102,118 @@ void FlameTracker::Accumulate(const cv::Mat& frame_roi, const cv::Mat& labels, i
     c.sum_u = c.sum_v = c.sum_i = c.sum_iu = c.sum_iv = 0.0;
     c.peak = 0.0;
   }
-  std::uint64_t dropped = 0;
   for (int y = 0; y < labels.rows; ++y) {
     const int* L = labels.ptr<int>(y);
-    const Pixel* P = frame_roi.ptr<Pixel>(y);
+    const Pixel* P = frame_rect.ptr<Pixel>(y);
+    const int yy = y + oy;
     for (int x = 0; x < labels.cols; ++x) {
       const int l = L[x];
-      if (l == 0) continue;
-      if (l > kMaxComponents) {
-        ++dropped;
-        continue;
-      }
-      Component& c = components_[l];
+      if (l == 0 || l > n) continue;
+      Component& c = components_[base + l];
       const double i = static_cast<double>(P[x]);
+      const int xx = x + ox;
       ++c.area;
-      c.x0 = std::min(c.x0, x);
-      c.x1 = std::max(c.x1, x);
-      c.y0 = std::min(c.y0, y);
-      c.y1 = std::max(c.y1, y);
-      c.sum_u += x;
-      c.sum_v += y;
+      c.x0 = std::min(c.x0, xx);
+      c.x1 = std::max(c.x1, xx);
+      c.y0 = std::min(c.y0, yy);
+      c.y1 = std::max(c.y1, yy);
+      c.sum_u += xx;
+      c.sum_v += yy;
       c.sum_i += i;
-      c.sum_iu += i * x;
-      c.sum_iv += i * y;
+      c.sum_iu += i * xx;
+      c.sum_iv += i * yy;
       c.peak = std::max(c.peak, i);
     }
   }
-  if (dropped) stats_.labels_dropped += static_cast<std::uint64_t>(n_labels - 1 - kMaxComponents);
+  return n;
 }
+
+namespace {
+
+// Per-row maxima of src into row_max (one vectorisable pass); returns the overall maximum.
+template <typename Pixel>
+int RowMax(const cv::Mat& src, int* row_max) {
+  int overall = 0;
+  for (int r = 0; r < src.rows; ++r) {
+    const Pixel* p = src.ptr<Pixel>(r);
+    Pixel m = 0;
+    for (int x = 0; x < src.cols; ++x) m = std::max(m, p[x]);
+    row_max[r] = m;
+    overall = std::max(overall, static_cast<int>(m));
+  }
+  return overall;
+}
+
+// mask row = 255 where p > threshold; ORs it into the column projection `col`.
+template <typename Pixel>
+void MaskRow(const Pixel* p, int w, int threshold, std::uint8_t* mask, std::uint8_t* col) {
+  const Pixel t = static_cast<Pixel>(threshold);
+  for (int x = 0; x < w; ++x) {
+    const std::uint8_t m = p[x] > t ? 0xFF : 0x00;
+    mask[x] = m;
+    col[x] |= m;
+  }
+}
+
+}  // namespace
 
 FlameStatus FlameTracker::Search(const cv::Mat& frame, const cv::Rect& region, FlameDetection* out) {
   const cv::Mat src = frame(region);
-  double min_value = 0.0, max_value = 0.0;
-  cv::minMaxLoc(src, &min_value, &max_value);
   const bool is16 = frame.depth() == CV_16U;
+  const int w = region.width, h = region.height;
+  int* row_max = row_max_.data();
+  const double max_value = is16 ? RowMax<std::uint16_t>(src, row_max) : RowMax<std::uint8_t>(src, row_max);
   const double floor_value = is16 ? options_.floor_16u : options_.floor_8u;
   if (max_value <= floor_value) return FlameStatus::kNoHotPixels;
   const double threshold = std::max(floor_value, options_.ratio * max_value);
   // Integer pixels: p > threshold <=> p > floor(threshold).
   const double integer_threshold = std::floor(threshold);
+  const int ithr = static_cast<int>(integer_threshold);
 
-  cv::Mat mask = mask_(cv::Rect(0, 0, region.width, region.height));
-  cv::compare(src, cv::Scalar(integer_threshold), mask, cv::CMP_GT);
-  const cv::Rect hot = cv::boundingRect(mask);
-  if (hot.area() <= 0) return FlameStatus::kNoHotPixels;
-
-  cv::Mat labels = labels_(cv::Rect(0, 0, hot.width, hot.height));
-  const int n_labels = cv::connectedComponents(mask(hot), labels, 4, CV_32S);
-  const cv::Mat src_hot = src(hot);
-  if (is16) Accumulate<std::uint16_t>(src_hot, labels, n_labels);
-  else Accumulate<std::uint8_t>(src_hot, labels, n_labels);
+  // Label only where the hot pixels are: a component lies within one band of consecutive rows
+  // that hold hot pixels (known from the row maxima), and within one run of columns of that
+  // band's column projection. Each such rectangle is labelled on its own (cv::connectedComponents,
+  // 4-connected), so the cost follows the hot area, not the frame: one pass over the frame for
+  // the maxima, then work on the hot rows only.
+  cv::Mat mask = mask_(cv::Rect(0, 0, w, h));
+  int n_components = 0;
+  for (int r = 0; r < h;) {
+    if (row_max[r] <= ithr) {
+      ++r;
+      continue;
+    }
+    const int r0 = r;
+    std::uint8_t* col = column_any_.data();
+    std::fill(col, col + w, std::uint8_t{0});
+    for (; r < h && row_max[r] > ithr; ++r) {
+      if (is16) MaskRow(src.ptr<std::uint16_t>(r), w, ithr, mask.ptr<std::uint8_t>(r), col);
+      else MaskRow(src.ptr<std::uint8_t>(r), w, ithr, mask.ptr<std::uint8_t>(r), col);
+    }
+    const int r1 = r;  // exclusive
+    for (int c = 0; c < w;) {
+      if (!col[c]) {
+        ++c;
+        continue;
+      }
+      const int c0 = c;
+      while (c < w && col[c]) ++c;
+      const cv::Rect rect(c0, r0, c - c0, r1 - r0);
+      cv::Mat labels = labels_(cv::Rect(0, 0, rect.width, rect.height));
+      const int n_labels = cv::connectedComponents(mask(rect), labels, 4, CV_32S);
+      n_components += is16 ? Accumulate<std::uint16_t>(src(rect), labels, n_labels, n_components, c0, r0)
+                           : Accumulate<std::uint8_t>(src(rect), labels, n_labels, n_components, c0, r0);
+    }
+  }
+  if (n_components == 0) return FlameStatus::kNoHotPixels;
 
   const double max_area = options_.max_area_fraction * static_cast<double>(frame.rows) * frame.cols;
-  const int ox = region.x + hot.x;  // component -> full-frame coordinates
-  const int oy = region.y + hot.y;
+  const int ox = region.x;  // component (region coordinates) -> full-frame coordinates
+  const int oy = region.y;
   int best = 0;
   int passed = 0;
   double best_score = -std::numeric_limits<double>::infinity();
   double best_tie = -std::numeric_limits<double>::infinity();
-  const int n = std::min(n_labels - 1, kMaxComponents);
-  for (int l = 1; l <= n; ++l) {
+  for (int l = 1; l <= n_components; ++l) {
     const Component& c = components_[l];
     if (c.area < options_.min_area || c.area > max_area) continue;
     ++passed;

@@ -12,7 +12,8 @@
 // Real time: Detect() never throws, never takes a lock, does no I/O and allocates nothing of
 // its own (mask, label and per-component buffers are sized once for max_width x max_height in
 // the constructor). OpenCV's labelling (cv::connectedComponents) keeps a small internal
-// equivalence table it allocates per call; it runs only on the bounding box of the hot pixels.
+// equivalence table it allocates per call; it runs only on the small rectangles that hold the
+// hot pixels (bands of hot rows split by empty columns), so its cost follows the hot area.
 //
 // Once locked, the tracker searches a region of interest around the last detection (its box
 // grown by roi_margin px) and falls back to the full frame when the ROI yields nothing or the
@@ -164,13 +165,17 @@ class FlameTracker {
 
   // Searches `region` of `frame`; fills *out with full-frame coordinates.
   FlameStatus Search(const cv::Mat& frame, const cv::Rect& region, FlameDetection* out);
+  // Adds the labels of one rectangle (origin ox, oy in the searched region) as components
+  // base+1 ...; returns how many were added.
   template <typename Pixel>
-  void Accumulate(const cv::Mat& frame_roi, const cv::Mat& labels, int n_labels);
+  int Accumulate(const cv::Mat& frame_rect, const cv::Mat& labels, int n_labels, int base, int ox, int oy);
 
   FlameTrackerOptions options_;
   cv::Mat mask_;    // CV_8U, max_height x max_width
   cv::Mat labels_;  // CV_32S, max_height x max_width
   std::vector<Component> components_;  // kMaxComponents + 1 (label 0 unused)
+  std::vector<std::uint8_t> column_any_;  // max_width: column projection of a band of hot rows
+  std::vector<int> row_max_;              // max_height: per-row maxima of the searched region
   FlameTrackerStats stats_;
   bool locked_ = false;
   bool have_last_ = false;

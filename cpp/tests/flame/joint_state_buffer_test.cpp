@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
 #include <random>
 #include <thread>
 
@@ -57,17 +58,19 @@ TEST(JointStateBuffer, EdgesHoldGapAndWraparound) {
 }
 
 TEST(JointStateBuffer, ConcurrentReadersNeverSeeTornSamples) {
+  // The writer pushes a known trajectory as fast as it can (wrapping the 64-slot ring thousands
+  // of times); the reader interpolates recent times and checks every result against it.
   JointStateBuffer buf(64);
   std::atomic<bool> stop{false};
   std::atomic<long> checked{0}, bad{0};
   std::thread writer([&] {
-    for (int i = 0; i < 200000 && !stop; ++i) buf.Push(1e-4 * i, Ramp(1e-4 * i));
-    stop = true;
+    for (long i = 0; !stop; ++i) buf.Push(1e-4 * i, Ramp(1e-4 * i));
   });
   std::thread reader([&] {
     std::mt19937 rng(5);
     CellJoints q;
-    while (!stop) {
+    const auto t_end = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+    while (checked < 20000 && std::chrono::steady_clock::now() < t_end) {
       const std::uint64_t n = buf.pushed();
       if (n < 10) continue;
       const double t_new = 1e-4 * (n - 1);
@@ -77,10 +80,12 @@ TEST(JointStateBuffer, ConcurrentReadersNeverSeeTornSamples) {
         if ((q - Ramp(t)).cwiseAbs().maxCoeff() > 1e-9) ++bad;
       }
     }
+    stop = true;
   });
-  writer.join();
   reader.join();
+  writer.join();
   EXPECT_GT(checked.load(), 100);
+  EXPECT_GT(buf.pushed(), 1000u);
   EXPECT_EQ(bad.load(), 0);
 }
 
