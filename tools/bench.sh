@@ -5,3 +5,5 @@ cd "$(dirname "$0")/.."
 PY=.venv/bin/python
 echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
+echo "== Flame tracking per frame, C++ vs the lab's NumPy+OpenCV-Python method (bench/flame_tracker_bench.py)"
+$PY bench/flame_tracker_bench.py --build build
