@@ -4,8 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
-#include <random>
 #include <chrono>
+#include <random>
 #include <thread>
 
 #include "arcloop/throw.h"
@@ -58,22 +58,19 @@ TEST(JointStateBuffer, EdgesHoldGapAndWraparound) {
 }
 
 TEST(JointStateBuffer, ConcurrentReadersNeverSeeTornSamples) {
+  // The writer pushes a known trajectory as fast as it can (wrapping the 64-slot ring thousands
+  // of times); the reader interpolates recent times and checks every result against it.
   JointStateBuffer buf(64);
   std::atomic<bool> stop{false};
   std::atomic<long> checked{0}, bad{0};
-  // The writer runs until the reader has checked enough samples (a busy 2-core machine may
-  // not schedule the reader for a while), bounded in time.
   std::thread writer([&] {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
-    for (int i = 0; !stop; ++i) {
-      buf.Push(1e-4 * i, Ramp(1e-4 * i));
-      if ((i % 1024 == 0) && (checked.load() >= 2000 || std::chrono::steady_clock::now() > deadline)) stop = true;
-    }
+    for (long i = 0; !stop; ++i) buf.Push(1e-4 * i, Ramp(1e-4 * i));
   });
   std::thread reader([&] {
     std::mt19937 rng(5);
     CellJoints q;
-    while (!stop) {
+    const auto t_end = std::chrono::steady_clock::now() + std::chrono::seconds(3);
+    while (checked < 20000 && std::chrono::steady_clock::now() < t_end) {
       const std::uint64_t n = buf.pushed();
       if (n < 10) continue;
       const double t_new = 1e-4 * (n - 1);
@@ -83,10 +80,12 @@ TEST(JointStateBuffer, ConcurrentReadersNeverSeeTornSamples) {
         if ((q - Ramp(t)).cwiseAbs().maxCoeff() > 1e-9) ++bad;
       }
     }
+    stop = true;
   });
-  writer.join();
   reader.join();
+  writer.join();
   EXPECT_GT(checked.load(), 100);
+  EXPECT_GT(buf.pushed(), 1000u);
   EXPECT_EQ(bad.load(), 0);
 }
 
