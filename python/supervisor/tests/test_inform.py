@@ -305,3 +305,21 @@ def test_cli_check_and_write(tmp_path, layer, layer_text):
     (tmp_path / "short.json").write_text(json.dumps(data))
     r = _cli("jbi", "write", str(tmp_path / "short.json"), "--out", str(tmp_path / "out3"))
     assert r.returncode == 1 and "speeds" in r.stderr
+
+
+def test_pulse_tables_agree_with_the_kinematics_model(layer):
+    """dx200_constants (Python, the writer) and the C++ kinematics (the daemon) must convert alike."""
+    try:
+        from arcloop import core
+        CellModel = core.CellModel
+    except (ImportError, AttributeError):
+        pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
+    from arcloop.paths import URDF_DIR
+    model = CellModel.from_urdf_file(str(URDF_DIR / "cell.urdf"))
+    for machine, name in (("MA2010", "ma2010"), ("MA1440", "ma1440"), ("D500B", "d500b")):
+        assert np.allclose(np.asarray(model.pulses_per_degree(name)), dx.PULSES_PER_DEG[machine], rtol=0, atol=1e-9)
+    lj, _ = layer
+    assert np.array_equal(np.asarray(core.joints_to_pulses(model, "ma2010", lj.robot_q)),
+                          dx.rad_to_pulses(lj.robot_q, "MA2010"))
+    assert np.array_equal(np.asarray(core.joints_to_pulses(model, "d500b", lj.station_q)),
+                          dx.rad_to_pulses(lj.station_q, "D500B"))
