@@ -298,9 +298,23 @@ def test_ftp_refuses_bad_uploads_like_a_controller(emu):
         assert ftp.nlst() == []
         ftp.storbinary("STOR AAA.JBI", io.BytesIO((FIX / "AAA.JBI").read_bytes()))
         assert ftp.nlst() == ["AAA.JBI"]
+        with pytest.raises(ftplib.error_perm, match="500"):
+            ftp.sendcmd("XYZZY \x01\x02 garbage")
+        with pytest.raises(ftplib.error_perm, match="550"):
+            ftp.sendcmd("MKD NEWDIR")
     finally:
         ftp.quit()
     assert emu.refused_uploads == 3
+    # garbage on the FTP control connection: an error reply, and the server still serves
+    s = socket.create_connection(("127.0.0.1", emu.ports["ftp_port"]), timeout=5)
+    try:
+        s.recv(1024)
+        s.sendall(b"\xff\xfe\x00garbage" * 100 + b"\r\n")
+        assert s.recv(1024)[:1] in (b"5", b"")
+    finally:
+        s.close()
+    with _client(emu) as c:
+        assert c.list_jobs() == ["AAA.JBI"]
 
 
 def test_callbacks_arc_segments_progress_and_hold(tmp_path, layer):

@@ -527,7 +527,7 @@ class Dx200Emulator:
                         self._stop_job("servo off")
                 return "0000"
             if cmd == "START":
-                self._cmd_start(arg)
+                self._cmd_start(arg[:-4] if arg.upper().endswith(".JBI") else arg)
                 return "0000"
             if cmd == "HOLD":
                 if arg not in ("0", "1"):
