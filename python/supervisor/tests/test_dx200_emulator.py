@@ -410,3 +410,17 @@ def test_kinematics_length_agrees_with_the_stand_in_fk(layer):
     sq0, sq1 = np.array([0.0, 0.0]), np.array([0.0, 0.1])
     assert tcp_chord_length(rq, rq, sq0, sq1, coordinated=True) == 0.0
     assert kin(rq, rq, sq0, sq1, coordinated=True) > 0.0
+
+
+def test_cli_rejects_bad_flags_and_a_taken_port():
+    env = {**os.environ, "PYTHONPATH": str(PKG)}
+    r = subprocess.run([sys.executable, "-m", "arcloop", "twin", "dx200", "--state-to", "nowhere"], env=env,
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "HOST:PORT" in r.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        r = subprocess.run([sys.executable, "-m", "arcloop", "twin", "dx200", "--state-to", "none",
+                            "--command-port", str(taken.getsockname()[1])], env=env, capture_output=True, text=True,
+                           timeout=30)
+    assert r.returncode == 1 and "cannot bind" in r.stderr

@@ -259,6 +259,7 @@ class Dx200Emulator:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._sessions: list[threading.Thread] = []
+        self._ftp_started = False
         self._cmd_sock: socket.socket | None = None
         self._udp: socket.socket | None = None
         self._ftp_server = None
@@ -313,6 +314,7 @@ class Dx200Emulator:
         from .dx200_ftp import make_ftp_server
 
         self._ftp_server = make_ftp_server(self, self.host, self._req_ftp_port)
+        self._ftp_started = False
         ftp_port = self._ftp_server.socket.getsockname()[1]
         self._cmd_sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._cmd_sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -337,6 +339,8 @@ class Dx200Emulator:
         self._stop.set()
         for t in self._threads + self._sessions:
             t.join(timeout=5.0)
+        if self._ftp_server is not None and not self._ftp_started:
+            self._ftp_server.close_all()     # start() failed before the FTP thread ran
         self._threads.clear()
         self._sessions.clear()
         for s in (self._cmd_sock, self._udp, self._active_client):
@@ -363,6 +367,7 @@ class Dx200Emulator:
     # ---- FTP thread ----------------------------------------------------------------------------
     def _ftp_loop(self) -> None:
         srv = self._ftp_server
+        self._ftp_started = True
         try:
             while not self._stop.is_set():
                 srv.ioloop.loop(timeout=0.05, blocking=False)
