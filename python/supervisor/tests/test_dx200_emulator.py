@@ -424,3 +424,38 @@ def test_cli_rejects_bad_flags_and_a_taken_port():
                             "--command-port", str(taken.getsockname()[1])], env=env, capture_output=True, text=True,
                            timeout=30)
     assert r.returncode == 1 and "cannot bind" in r.stderr
+
+
+def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path):
+    """End to end with the planner: layer 5 of the 45 degree bent tube, joints from the planner's IK,
+    durations in the emulator = the plan's nominal torch-path chord / V (an independent reference)."""
+    try:
+        from arcloop import planner
+        from arcloop.process import load_process
+    except ImportError:
+        pytest.skip("the planner (branch model) is not merged")
+    from arcloop.inform import layer_job_from_plan
+    from arcloop.paths import REPO
+    plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
+                             load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
+    layer = 5
+    lj = layer_job_from_plan(plan, layer)
+    written = write_layer_job(lj, WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0))
+    pi, si = plan.traversal(layer)
+    chords = np.linalg.norm(np.diff(plan.p_P[layer][pi], axis=0), axis=1)
+    with Dx200Emulator(time_scale=50.0, jobs_dir=tmp_path / "JOB") as emu:
+        segs = []
+        emu.on_segment(segs.append)
+        c = _client(emu)
+        for f, text in written.files.items():
+            c.upload_job(f, text)
+        with c:
+            c.svon(True)
+            _run(c, written.main, timeout_s=60)
+    movl = [s for s in segs if s.kind == "end" and s.op == "MOVL"]
+    assert [s.line for s in movl] == [line for _, line in written.segment_lines]
+    v = np.array([s.speed for s in movl])
+    assert np.allclose(v, np.floor(plan.v_nom[layer][si] * 10 + 0.5) / 10, atol=1e-9)
+    durations = np.array([s.duration_s for s in movl])
+    assert np.allclose(durations, chords / v, rtol=0.02)
+    assert np.allclose(np.array([s.length_mm for s in movl]), chords, atol=0.05)

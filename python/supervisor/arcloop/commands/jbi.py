@@ -8,6 +8,8 @@ exceeds the line limit). The layer file holds: ``robot_q`` [N+1, 6] MA2010 joint
 endpoint, ``station_q`` [N+1, 2] D500B joints (rad), ``speeds`` [N] mm/s, and optionally ``name``,
 ``weld_condition`` (default ``feed_ipm/10 + 200`` with ``--feed-ipm``), ``approach_robot_q`` [6],
 ``approach_station_q`` [2], ``retract_robot_q`` [6], ``retract_station_q`` [2], ``arc_end_condition``.
+``arcloop jbi write --plan PLAN.npz --layer-index I --out DIR`` takes layer I of a plan instead (joints
+in driving order, the plan's nominal speeds).
 Prints one JSON line: the main job, the files and, per segment, the job and line of its MOVL.
 """
 from __future__ import annotations
@@ -24,7 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("--json", action="store_true", help="print the parsed summary of every file as JSON")
     _bounds(c)
     w = sub.add_parser("write", help="write a planned layer (JSON or NPZ of joints and speeds) as a job")
-    w.add_argument("layer", metavar="LAYER", help="layer file (.json or .npz), see `arcloop jbi --help`")
+    w.add_argument("layer", metavar="LAYER", nargs="?", help="layer file (.json or .npz), see `arcloop jbi --help`")
+    w.add_argument("--plan", metavar="PLAN.npz", help="take the layer from a plan written by `arcloop plan`")
+    w.add_argument("--layer-index", type=int, metavar="I", help="layer of --plan (0 = the base layer if any)")
     w.add_argument("--out", required=True, metavar="DIR", help="directory the .JBI files are written to")
     w.add_argument("--name", help="job name (default: the file's 'name', else the file stem)")
     w.add_argument("--group-mode", default="independent", choices=["independent", "coordinated", "smovl"],
@@ -95,9 +99,13 @@ def _write(args) -> int:
     import numpy as np
 
     from .. import dx200_constants as dx
-    from ..inform import JobWriteError, LayerJob, WriterConfig, write_layer_job
-    from ..inform.writer import write_jobs_to_dir
+    from ..inform import LayerJob
 
+    if args.plan is not None:
+        return _write_from_plan(args)
+    if args.layer is None:
+        print("arcloop jbi write: error: give a LAYER file or --plan PLAN --layer-index I", file=sys.stderr)
+        return 2
     try:
         data = _load_layer(args.layer)
     except (OSError, ValueError) as e:
@@ -121,6 +129,12 @@ def _write(args) -> int:
         approach_robot_q=opt("approach_robot_q"), approach_station_q=opt("approach_station_q"),
         retract_robot_q=opt("retract_robot_q"), retract_station_q=opt("retract_station_q"),
         arc_end_condition=data.get("arc_end_condition"), date=date, comment=data.get("comment"))
+    return _write_layer(args, layer, args.layer)
+
+
+def _writer_config(args):
+    from ..inform import WriterConfig
+
     cfg = WriterConfig(group_mode=args.group_mode, tool=args.tool, limits=_validation(args).limits)
     if args.max_lines:
         cfg.max_lines = args.max_lines
@@ -128,10 +142,41 @@ def _write(args) -> int:
         cfg.v_min_mm_s = args.v_min
     if args.v_max is not None:
         cfg.v_max_mm_s = args.v_max
+    return cfg
+
+
+def _write_from_plan(args) -> int:
+    import datetime as dt
+
+    from ..inform import JobWriteError
+    from ..inform.from_plan import layer_job_from_plan
+    from ..planner import Plan
+    from ..schema import ConfigError
+
+    if args.layer_index is None:
+        print("arcloop jbi write: error: --plan needs --layer-index I", file=sys.stderr)
+        return 2
+    try:
+        plan = Plan.load(args.plan)
+        layer = layer_job_from_plan(plan, args.layer_index, name=args.name, weld_condition=args.weld_condition,
+                                    feed_ipm=args.feed_ipm)
+    except (ConfigError, JobWriteError) as e:
+        print(f"arcloop jbi write: error: {args.plan}: {e}", file=sys.stderr)
+        return 1
+    if args.date:
+        layer.date = dt.datetime.strptime(args.date, "%Y/%m/%d %H:%M")
+    return _write_layer(args, layer, args.plan)
+
+
+def _write_layer(args, layer, source: str) -> int:
+    from ..inform import JobWriteError, write_layer_job
+    from ..inform.writer import write_jobs_to_dir
+
+    cfg = _writer_config(args)
     try:
         written = write_layer_job(layer, cfg)
     except JobWriteError as e:
-        print(f"arcloop jbi write: error: {args.layer}: {e}", file=sys.stderr)
+        print(f"arcloop jbi write: error: {source}: {e}", file=sys.stderr)
         return 1
     paths = write_jobs_to_dir(written, args.out)
     print(json.dumps({"main": written.main, "files": [str(p) for p in paths],

@@ -4,15 +4,17 @@
 - :mod:`.parser`: :func:`parse_job` (``.JBI`` text -> Job), :class:`InformSyntaxError`
 - :mod:`.validate`: :func:`validate`, :func:`check_text`, :func:`check_file` (issues with file lines)
 - :mod:`.writer`: :class:`LayerJob`, :class:`WriterConfig`, :func:`write_layer_job`
+- :mod:`.from_plan`: :func:`layer_job_from_plan` (a layer of ``arcloop.planner.Plan`` in driving order)
 
 Controller constants (pulses per degree, name and line limits) are in :mod:`arcloop.dx200_constants`.
 """
 from .job import Instruction, Job, Motion, Position, format_job, split_position_name
 from .parser import InformSyntaxError, parse_instruction, parse_job
 from .validate import CheckResult, Issue, ValidationConfig, check_file, check_text, job_name_problem, validate
+from .from_plan import layer_job_from_plan
 from .writer import JobWriteError, LayerJob, WriterConfig, WrittenJobs, format_speed, sanitize_job_name, write_layer_job
 
 __all__ = ["Instruction", "Job", "Motion", "Position", "format_job", "split_position_name", "InformSyntaxError",
            "parse_instruction", "parse_job", "CheckResult", "Issue", "ValidationConfig", "check_file", "check_text",
            "job_name_problem", "validate", "JobWriteError", "LayerJob", "WriterConfig", "WrittenJobs", "format_speed",
-           "sanitize_job_name", "write_layer_job"]
+           "sanitize_job_name", "write_layer_job", "layer_job_from_plan"]
