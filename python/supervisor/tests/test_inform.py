@@ -335,16 +335,16 @@ def test_cli_write_from_a_plan_file(tmp_path):
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     plan.save(tmp_path / "plan.npz")
-    r = _cli("jbi", "write", "--plan", str(tmp_path / "plan.npz"), "--layer-index", "6", "--out", str(tmp_path / "o"),
+    r = _cli("jbi", "write", "--plan", str(tmp_path / "plan.npz"), "--layer-index", "5", "--out", str(tmp_path / "o"),
              "--v-min", "3", "--v-max", "17")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     job = parse_job(Path(out["files"][0]).read_text())
-    pi, si = plan.traversal(6)
-    assert plan.directions[6] == -1 and pi[0] == plan.n_segments      # layer 6 is driven backwards
+    pi, si = plan.traversal(5)
+    assert plan.directions[5] == -1 and pi[0] == plan.n_segments      # layer 5 is driven backwards
     first = job.position("C00000")                                      # no approach: C00000 is the first point
-    assert list(first.values) == list(dx.rad_to_pulses(plan.q_robot[6][pi[0]], "MA2010"))
+    assert list(first.values) == list(dx.rad_to_pulses(plan.q_robot[5][pi[0]], "MA2010"))
     speeds = [i.motion.speed for i in job.instructions if i.op == "MOVL"]
-    assert speeds == [float(format_speed(v)) for v in plan.v_nom[6][si]]
+    assert speeds == [float(format_speed(v)) for v in plan.v_nom[5][si]]
     r = _cli("jbi", "write", "--plan", str(tmp_path / "plan.npz"), "--layer-index", "999", "--out", str(tmp_path / "o"))
     assert r.returncode == 1 and "layer" in r.stderr
