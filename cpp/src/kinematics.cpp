@@ -487,4 +487,23 @@ IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const 
   return result;
 }
 
+Eigen::Isometry3d CameraViewPose(const Eigen::Vector3d& p_W_target, double distance_mm, double depression_rad,
+                                 double azimuth_rad) {
+  ARCLOOP_THROW_UNLESS(distance_mm > 0, "camera view: distance_mm = ", distance_mm, " must be positive");
+  ARCLOOP_THROW_UNLESS(std::abs(depression_rad) < kPi / 2, "camera view: depression ", depression_rad,
+                       " rad must be within +-pi/2");
+  // Unit vector from the target to the camera: horizontal at the azimuth, raised by the depression.
+  const Eigen::Vector3d back(std::cos(depression_rad) * std::cos(azimuth_rad),
+                             std::cos(depression_rad) * std::sin(azimuth_rad), std::sin(depression_rad));
+  const Eigen::Vector3d z_C = -back;
+  const Eigen::Vector3d x_C = Eigen::Vector3d::UnitZ().cross(z_C).normalized();  // horizontal
+  const Eigen::Vector3d y_C = z_C.cross(x_C);
+  Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
+  X.linear().col(0) = x_C;
+  X.linear().col(1) = y_C;
+  X.linear().col(2) = z_C;
+  X.translation() = p_W_target + distance_mm * back;
+  return X;
+}
+
 }  // namespace arcloop

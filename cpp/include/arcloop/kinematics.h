@@ -158,4 +158,12 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
 /// `info.rotation_error_rad` is the angle between R_WS(q) n_S and +z_W.
 IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const Eigen::Vector2d& q_seed);
 
+/// A camera pose X_WC looking at the world point `p_W_target` (mm) from `distance_mm` away,
+/// its optical axis z_C pitched `depression_rad` below the horizontal, seen from the horizontal
+/// direction `azimuth_rad` (angle about +z_W of the line from the target to the camera); the image
+/// x axis is horizontal (y_C points down-ish). For placing the MA1440 camera ("~500 mm from the
+/// torch, looking 15 deg down", DESIGN.md section 3) with InverseKinematics(..., kMA1440, ...).
+Eigen::Isometry3d CameraViewPose(const Eigen::Vector3d& p_W_target, double distance_mm, double depression_rad,
+                                 double azimuth_rad);
+
 }  // namespace arcloop

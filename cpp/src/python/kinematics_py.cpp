@@ -245,4 +245,12 @@ ARCLOOP_PYBIND(kinematics) {
       py::arg("model"), py::arg("n_S"), py::arg("q_seed"),
       "D500B joints turning the table-frame direction n_S straight up (+z world), nearest to q_seed:\n"
       "(q, info); info['rotation_error_rad'] is the angle left between the direction and +z.");
+  m.def(
+      "camera_view_pose",
+      [](const Eigen::Vector3d& p_W_target, double distance_mm, double depression_rad, double azimuth_rad) {
+        return Eigen::Matrix4d(CameraViewPose(p_W_target, distance_mm, depression_rad, azimuth_rad).matrix());
+      },
+      py::arg("p_W_target"), py::arg("distance_mm"), py::arg("depression_rad"), py::arg("azimuth_rad"),
+      "4x4 camera pose X_WC looking at p_W_target (mm) from distance_mm, optical axis depression_rad below\n"
+      "the horizontal, from the horizontal direction azimuth_rad (target -> camera); image x horizontal.");
 }

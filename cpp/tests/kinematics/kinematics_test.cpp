@@ -227,6 +227,28 @@ TEST_F(KinematicsTest, PulsesRoundTripAndUseTheDx200Scale) {
   }
 }
 
+TEST_F(KinematicsTest, CameraRobotLooksAtTheTorchFrom500mm15DegreesDown) {
+  // The torch TCP at a welding pose (torch down) near the positioner.
+  Eigen::VectorXd q(6);
+  q << -0.45, 0.55, -0.25, 0.0, -1.6, 0.0;
+  const Eigen::Vector3d p_WT = ForwardKinematics(cell_, Machine::kMA2010, q).translation();
+  const Eigen::Vector3d to_base = cell_.X_WB(Machine::kMA1440).translation() - p_WT;
+  const double azimuth = std::atan2(to_base.y(), to_base.x());
+  const Eigen::Isometry3d X_WC = CameraViewPose(p_WT, 500.0, 15.0 * kPi / 180, azimuth);
+  // By hand: the target is 500 mm along the optical axis, which dips 15 deg.
+  const Eigen::Vector3d p_CT = X_WC.inverse() * p_WT;
+  EXPECT_LT((p_CT - Eigen::Vector3d(0, 0, 500)).norm(), 1e-9);
+  EXPECT_NEAR(std::asin(-X_WC.linear()(2, 2)), 15.0 * kPi / 180, 1e-12);
+  EXPECT_NEAR(X_WC.linear()(2, 0), 0.0, 1e-12);  // image x horizontal
+  // The MA1440 reaches it from a seed near its zero pose.
+  Eigen::VectorXd seed(6);
+  const Eigen::Vector3d p_BT = cell_.X_WB(Machine::kMA1440).inverse() * p_WT;
+  seed << std::atan2(p_BT.y(), p_BT.x()), 0.3, 0.0, 0.0, -0.5, 0.0;
+  const IkResult r = InverseKinematics(cell_, Machine::kMA1440, X_WC, seed);
+  ASSERT_TRUE(r.ok()) << IkStatusName(r.info.status) << " " << r.info.position_error_mm;
+  EXPECT_LT((ForwardKinematics(cell_, Machine::kMA1440, r.q).translation() - X_WC.translation()).norm(), 1e-6);
+}
+
 TEST(KinematicsErrors, BadInputNamesTheProblem) {
   EXPECT_THROW(CellModel::FromUrdfFile("/nonexistent/cell.urdf"), InvalidArgument);
   EXPECT_THROW(CellModel::FromUrdfString("<robot"), InvalidArgument);

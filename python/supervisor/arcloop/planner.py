@@ -100,6 +100,15 @@ class TorchConfig:
 
 
 @dataclass
+class CameraConfig:
+    enabled: bool = field(True, doc="Also pose the MA1440 so its camera watches each layer.")
+    distance_mm: float = field(500.0, doc="Camera distance from the layer's path centre (mm).", min=1.0)
+    depression_deg: float = field(15.0, doc="Optical axis below the horizontal (deg).", min=-80.0, max=80.0)
+    azimuth_deg: float | None = field(None, doc="Horizontal direction from the layer centre to the camera (deg about "
+                                                "+z_W); default: towards the MA1440 base.")
+
+
+@dataclass
 class KinematicsConfig:
     enabled: bool = field(True, doc="Compute MA2010 and D500B joints for every segment endpoint.")
     robot_seed_deg: list[float] | None = field(
@@ -128,6 +137,7 @@ class PartConfig:
     placement: PlacementConfig = field(default_factory=PlacementConfig, doc="Where P sits on the positioner table.")
     torch: TorchConfig = field(default_factory=TorchConfig, doc="Torch pose details.")
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig, doc="Joint solutions.")
+    camera: CameraConfig = field(default_factory=CameraConfig, doc="Where the MA1440 holds the IR camera.")
     source_dir: str = field("", doc="(set by the loader) directory of the part YAML, for relative paths.")
 
     def validate(self) -> None:
@@ -272,6 +282,8 @@ class Plan:
       positioner_status [L]       IkStatus code of the positioner solution
       gravity_error_deg [L]       angle between the layer's deposition direction and gravity
       joint_speed_ok [L, N]       whether the MA2010 joint speeds needed by segment k stay within the URDF limits
+      X_WC [L, 4, 4]              camera pose watching the layer (distance/depression from the part config)
+      q_camera [L, 6]             MA1440 joints for X_WC; camera_status [L] its IkStatus code
     """
 
     part_name: str
@@ -302,11 +314,14 @@ class Plan:
     positioner_status: np.ndarray
     gravity_error_deg: np.ndarray
     joint_speed_ok: np.ndarray
+    X_WC: np.ndarray
+    q_camera: np.ndarray
+    camera_status: np.ndarray
     metadata: dict = dataclasses.field(default_factory=dict)
 
     _ARRAYS = ("axis_point_P", "axis_dir_P", "path_xy", "layer_angle", "directions", "is_base", "h_d", "dh_nom",
                "v_nom", "p_P", "X_PT", "X_WP", "q_robot", "q_pos", "robot_status", "robot_error_mm",
-               "positioner_status", "gravity_error_deg", "joint_speed_ok")
+               "positioner_status", "gravity_error_deg", "joint_speed_ok", "X_WC", "q_camera", "camera_status")
 
     @property
     def n_layers(self) -> int:
@@ -358,6 +373,8 @@ class Plan:
                 if s not in (IK_SOLVED, -1):
                     out.append(f"layer {i} point {k}: MA2010 {IK_STATUS_NAMES.get(s, s)} "
                                f"(TCP error {self.robot_error_mm[i, k]:.3g} mm)")
+            if self.camera_status[i] not in (IK_SOLVED, -1):
+                out.append(f"layer {i}: MA1440 camera pose {IK_STATUS_NAMES.get(int(self.camera_status[i]))}")
             for k in np.flatnonzero(~self.joint_speed_ok[i]):
                 out.append(f"layer {i} segment {int(k)}: MA2010 joint speed above its limit at v_nom "
                            f"{self.v_nom[i, k]:.2f} mm/s")
@@ -395,6 +412,7 @@ class Plan:
             "positioner_failures": int(np.count_nonzero((self.positioner_status != IK_SOLVED)
                                                         & (self.positioner_status >= 0))),
             "too_fast_segments": int(np.count_nonzero(~self.joint_speed_ok)),
+            "camera_failures": int(np.count_nonzero((self.camera_status != IK_SOLVED) & (self.camera_status >= 0))),
             "max_gravity_error_deg": float(np.nanmax(self.gravity_error_deg)) if computed.any() else None,
         }
 
@@ -550,6 +568,21 @@ def _default_robot_seed(model, X_WT: np.ndarray) -> np.ndarray:
     return best
 
 
+def _default_camera_seed(model, X_WC: np.ndarray) -> np.ndarray:
+    """MA1440 seed whose camera lands nearest the wanted pose on a coarse grid."""
+    from . import core
+
+    X_WB = model.X_WB("ma1440")
+    p_B = np.linalg.solve(X_WB, np.append(X_WC[:3, 3], 1.0))[:3]
+    q1 = math.atan2(p_B[1], p_B[0])
+    grid = [np.array([q1, q2, q3, q4, q5, q6]) for q2 in (-0.3, 0.2, 0.7) for q3 in (-0.6, 0.0, 0.6)
+            for q4 in (0.0,) for q5 in (-1.5, -0.8, -0.2, 0.5) for q6 in (-1.57, 0.0, 1.57)]
+    X = core.forward_kinematics(model, "ma1440", np.array(grid))
+    pos = np.linalg.norm(X[:, :3, 3] - X_WC[:3, 3], axis=1)
+    rot = np.linalg.norm(X[:, :3, :3] - X_WC[:3, :3], axis=(1, 2))
+    return grid[int(np.argmin(pos + 300.0 * rot))]
+
+
 def plan_part(part: PartConfig, process: ProcessConfig, cell_urdf: str | Path | None = None,
               kinematics: bool | None = None, ik_retries: int = 4) -> Plan:
     """Plans every layer of `part` with `process`; joints through the cell URDF (default urdf/cell.urdf).
@@ -620,6 +653,9 @@ def plan_part(part: PartConfig, process: ProcessConfig, cell_urdf: str | Path | 
     X_WP = np.tile(np.eye(4), (L, 1, 1))
     X_PT = np.zeros((L, n + 1, 4, 4))
     speed_ok = np.ones((L, n), bool)
+    X_WC = np.tile(np.eye(4), (L, 1, 1))
+    q_camera = np.zeros((L, 6))
+    camera_status = -np.ones(L, int)
     urdf_path = None
     if do_kin:
         from . import core
@@ -631,6 +667,7 @@ def plan_part(part: PartConfig, process: ProcessConfig, cell_urdf: str | Path | 
         q_seed_pos = np.array([0.0, math.radians(part.kinematics.turntable_deg)])
         q_seed_rob = None if part.kinematics.robot_seed_deg is None else np.radians(part.kinematics.robot_seed_deg)
         vel = np.asarray(cell.limits("ma2010")["velocity"])
+        q_seed_cam = None
         for i in range(L):
             qp, info = core.positioner_ik(cell, R_SP @ normals[i], q_seed_pos)
             pos_status[i] = {"solved": 0, "outside_limits": 1, "not_converged": 2}.get(info["status"], 3)
@@ -662,6 +699,22 @@ def plan_part(part: PartConfig, process: ProcessConfig, cell_urdf: str | Path | 
             dt = seg_len / v_nom[i]
             dq = np.abs(np.diff(q_robot[i], axis=0))
             speed_ok[i] = np.all(dq <= vel[None, :] * dt[:, None] + 1e-12, axis=1)
+            if part.camera.enabled and cell.has("ma1440"):
+                target = centre_W[:3]
+                if part.camera.azimuth_deg is None:
+                    b = cell.X_WB("ma1440")[:3, 3] - target
+                    azimuth = math.atan2(b[1], b[0])
+                else:
+                    azimuth = math.radians(part.camera.azimuth_deg)
+                X_WC[i] = core.camera_view_pose(target, part.camera.distance_mm,
+                                                math.radians(part.camera.depression_deg), azimuth)
+                if q_seed_cam is None:
+                    q_seed_cam = _default_camera_seed(cell, X_WC[i])
+                qc, cinfo = core.inverse_kinematics(cell, "ma1440", X_WC[i], q_seed_cam)
+                camera_status[i] = {"solved": 0, "outside_limits": 1, "not_converged": 2}.get(cinfo["status"], 3)
+                q_camera[i] = qc
+                if camera_status[i] == IK_SOLVED:
+                    q_seed_cam = np.asarray(qc)
         q_pos = np.repeat(q_pos[:, :1, :], n + 1, axis=1)
     else:
         for i in range(L):
@@ -674,7 +727,7 @@ def plan_part(part: PartConfig, process: ProcessConfig, cell_urdf: str | Path | 
                 layer_angle=layer_angle, directions=directions, is_base=is_base, h_d=h_d, dh_nom=dh_nom, v_nom=v_nom,
                 p_P=p_P, X_PT=X_PT, X_WP=X_WP, q_robot=q_robot, q_pos=q_pos, robot_status=robot_status,
                 robot_error_mm=robot_err, positioner_status=pos_status, gravity_error_deg=grav_err,
-                joint_speed_ok=speed_ok,
+                joint_speed_ok=speed_ok, X_WC=X_WC, q_camera=q_camera, camera_status=camera_status,
                 metadata={"part": schema.to_dict(part), "process": schema.to_dict(process),
                           "cell_urdf": str(urdf_path) if urdf_path else None})
     log.info("planned %s with %s: %d layers x %d segments, theta %.5f deg, POR %.3f mm", part.name, process.name,

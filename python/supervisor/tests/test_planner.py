@@ -124,8 +124,7 @@ def test_positioner_keeps_the_deposition_direction_along_gravity(plan45, cell):
         _, _, vt = np.linalg.svd(pts - pts.mean(axis=0))
         n = vt[2] * np.sign(vt[2, 2])
         R_WS = core.forward_kinematics(cell, "d500b", plan45.q_pos[i, 0])[:3, :3]
-        R_SP = plan45.X_WP[i, :3, :3] @ np.linalg.inv(R_WS) if False else np.eye(3)  # yaw_deg 0 in the demo part
-        up = R_WS @ R_SP @ n
+        up = R_WS @ n  # the demo part has placement yaw 0: R_SP = identity
         angle = math.degrees(math.atan2(np.linalg.norm(np.cross(up, [0, 0, 1])), up[2]))
         assert angle < 0.1, f"layer {i}: {angle} deg"
     assert np.nanmax(plan45.gravity_error_deg) < 1e-9
@@ -134,6 +133,20 @@ def test_positioner_keeps_the_deposition_direction_along_gravity(plan45, cell):
     # Within a layer the positioner holds still; the tilt grows with the layer angle.
     assert np.ptp(plan45.q_pos, axis=1).max() == 0.0
     np.testing.assert_allclose(np.abs(plan45.q_pos[:, 0, 0]), plan45.layer_angle, atol=1e-12)
+
+
+def test_camera_watches_every_layer_from_500_mm_15_deg_down(plan45, cell):
+    assert (plan45.camera_status == 0).all()
+    X_WC = core.forward_kinematics(cell, "ma1440", plan45.q_camera)
+    np.testing.assert_allclose(X_WC, plan45.X_WC, atol=1e-6)
+    for i in (0, 40, plan45.n_layers - 1):
+        for k in (0, 25):
+            p_W = core.forward_kinematics(cell, "ma2010", plan45.q_robot[i, k])[:3, 3]
+            p_C = np.linalg.solve(X_WC[i], np.append(p_W, 1.0))[:3]
+            assert 470 < np.linalg.norm(p_C) < 530  # about 500 mm from the torch
+            assert math.degrees(math.atan2(np.hypot(p_C[0], p_C[1]), p_C[2])) < 3.5  # near the optical axis
+        z_C = X_WC[i, :3, 2]
+        assert math.degrees(math.asin(-z_C[2])) == pytest.approx(15.0, abs=1e-6)  # looking 15 deg down
 
 
 def test_plan_save_load_and_pulses(plan45, tmp_path, cell):
