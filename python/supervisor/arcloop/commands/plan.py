@@ -91,7 +91,10 @@ def run(args: argparse.Namespace) -> int:
             urdf = load_cell_config(args.config).urdf if Path(args.config).exists() else None
         except ConfigError:
             urdf = None
-    plan = planner.plan_part(part, proc, cell_urdf=urdf, kinematics=False if args.no_kinematics else None)
+    try:
+        plan = planner.plan_part(part, proc, cell_urdf=urdf, kinematics=False if args.no_kinematics else None)
+    except ConfigError as e:
+        raise ConfigError(f"{args.part} with {args.process}: {e}") from None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     plan.save(out / "plan.npz")
