@@ -16,7 +16,6 @@ from __future__ import annotations
 import ftplib
 import io
 import logging
-import math
 import socket
 import struct
 import time
