@@ -459,3 +459,38 @@ def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path)
     durations = np.array([s.duration_s for s in movl])
     assert np.allclose(durations, chords / v, rtol=0.02)
     assert np.allclose(np.array([s.length_mm for s in movl]), chords, atol=0.05)
+
+
+@pytest.mark.parametrize("interpolation", ["tcp", "joint"])
+def test_movl_moves_the_torch_on_a_straight_line(tmp_path, interpolation):
+    """R1-S1-SAMPLE's MOVL C00002 is a long move (J2 about 8 deg): with TCP interpolation every sample
+    lies on the chord between the end poses (URDF FK); joint interpolation leaves it by millimetres."""
+    from arcloop.twin.dx200_emulator import TcpLinearPath
+    tcp = TcpLinearPath.from_core()
+    if tcp is None:
+        pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
+    from arcloop import core
+    job = parse_job((FIX / "R1-S1-SAMPLE.JBI").read_text())
+    movl = next(i for i in job.instructions if i.op == "MOVL")
+    with Dx200Emulator(time_scale=400.0, jobs_dir=tmp_path / "JOB", interpolation=interpolation) as emu:
+        prog = []
+        emu.on_progress(lambda p: prog.append(p) if p.line == movl.index else None)
+        c = _client(emu)
+        c.upload_job(FIX / "R1-S1-SAMPLE.JBI")
+        with c:
+            c.svon(True)
+            _run(c, job.name, timeout_s=30)
+    model = tcp._model
+    fk = lambda q: np.asarray(core.forward_kinematics(model, "ma2010", q))[:3, 3]  # noqa: E731
+    p0 = fk(dx.pulses_to_rad(np.array(job.position("C00001").values), "MA2010"))
+    p1 = fk(dx.pulses_to_rad(np.array(job.position("C00002").values), "MA2010"))
+    mid = [p for p in prog if 0.05 < p.fraction < 0.95]
+    assert len(mid) >= 5
+    u = (p1 - p0) / np.linalg.norm(p1 - p0)
+    dev = [np.linalg.norm((fk(p.robot_q) - p0) - np.dot(fk(p.robot_q) - p0, u) * u) for p in mid]
+    along = [np.dot(fk(p.robot_q) - p0, u) / np.linalg.norm(p1 - p0) for p in mid]
+    if interpolation == "tcp":
+        assert max(dev) < 0.01 and emu.tcp_path.ik_failures == 0
+        assert np.allclose(along, [p.fraction for p in mid], atol=1e-4)     # constant speed along the line
+    else:
+        assert max(dev) > 1.0

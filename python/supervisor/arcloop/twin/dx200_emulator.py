@@ -132,6 +132,77 @@ def kinematics_segment_length(urdf_path: str | Path | None = None) -> SegmentLen
     return length
 
 
+def _so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad) of a rotation matrix."""
+    c = max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))
+    th = math.acos(c)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-9:
+        return 0.5 * w
+    if math.pi - th < 1e-6:  # near pi: axis from the symmetric part
+        A = (R + np.eye(3)) / 2.0
+        axis = A[:, int(np.argmax(np.diag(A)))]
+        return th * axis / np.linalg.norm(axis)
+    return th * w / (2.0 * math.sin(th))
+
+
+def _so3_exp(v: np.ndarray) -> np.ndarray:
+    th = float(np.linalg.norm(v))
+    return np.eye(3) if th < 1e-12 else _rot(v / th, th)
+
+
+class TcpLinearPath:
+    """Cartesian-linear interpolation of MOVL / SMOVL steps: the torch TCP moves on the straight line
+    between the step's end poses (orientation by slerp), joints from the ``arcloop.core`` IK seeded
+    with the previous tick's joints. Coordinated steps interpolate the torch pose relative to the table.
+    Where IK fails the step falls back to joint interpolation for that tick (counted in ``ik_failures``)."""
+
+    def __init__(self, core, model) -> None:
+        self._core, self._model = core, model
+        self.ik_failures = 0
+
+    @classmethod
+    def from_core(cls, urdf_path: str | Path | None = None) -> TcpLinearPath | None:
+        try:
+            from .. import core  # type: ignore[attr-defined]
+            core.CellModel, core.forward_kinematics, core.inverse_kinematics  # noqa: B018
+        except (ImportError, AttributeError):
+            return None
+        if urdf_path is None:
+            from ..paths import URDF_DIR
+            urdf_path = URDF_DIR / "cell.urdf"
+        if not Path(urdf_path).is_file():
+            return None
+        return cls(core, core.CellModel.from_urdf_file(str(urdf_path)))
+
+    def _X_frame(self, sq: np.ndarray, coordinated: bool) -> np.ndarray:
+        if not coordinated:
+            return np.eye(4)
+        return np.asarray(self._core.forward_kinematics(self._model, "d500b", np.asarray(sq, float), "tool"))
+
+    def prepare(self, rq0, rq1, sq0, sq1, coordinated: bool) -> tuple:
+        fk = self._core.forward_kinematics
+        ends = []
+        for rq, sq in ((rq0, sq0), (rq1, sq1)):
+            X_WT = np.asarray(fk(self._model, "ma2010", np.asarray(rq, float), "tool"))
+            ends.append(np.linalg.inv(self._X_frame(sq, coordinated)) @ X_WT)
+        X0, X1 = ends
+        return (coordinated, X0, X1, _so3_log(X0[:3, :3].T @ X1[:3, :3]))
+
+    def at(self, plan: tuple, s: float, sq: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
+        coordinated, X0, X1, w = plan
+        X = np.eye(4)
+        X[:3, :3] = X0[:3, :3] @ _so3_exp(s * w)
+        X[:3, 3] = X0[:3, 3] + s * (X1[:3, 3] - X0[:3, 3])
+        X_W = self._X_frame(sq, coordinated) @ X
+        q, info = self._core.inverse_kinematics(self._model, "ma2010", X_W, np.asarray(q_seed, float),
+                                                max_retries=0)
+        if info.get("status") != "solved":
+            self.ik_failures += 1
+            return None
+        return np.asarray(q, float)
+
+
 # ---- events -------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ArcEvent:
@@ -193,6 +264,7 @@ class _Step:
     sq0: np.ndarray
     sq1: np.ndarray
     elapsed: float = 0.0
+    path: tuple | None = None     #: TcpLinearPath plan of a MOVL / SMOVL (None: joint interpolation)
 
 
 @dataclass
@@ -216,6 +288,8 @@ class Dx200Emulator:
         validation: how uploaded / started jobs are validated (default: controller bounds, URDF limits).
         limits: machine limits (velocity limits for VJ); default :func:`load_machine_limits`.
         max_packet_rate_hz: wall-clock cap of the UDP stream (packets are decimated above it).
+        interpolation: "tcp": MOVL/SMOVL move the torch TCP on a straight line (:class:`TcpLinearPath`,
+            needs the ``arcloop.core`` kinematics); "joint": linear in joint space; "auto": tcp if available.
         command_timeout_s: a command connection idle this long is closed; payloads must arrive within it.
     """
 
@@ -228,6 +302,7 @@ class Dx200Emulator:
                  jobs_dir: str | Path | None = None, segment_length: SegmentLength | None = None,
                  validation: ValidationConfig | None = None, limits: dict[str, MachineLimits] | None = None,
                  max_packet_rate_hz: float = 2000.0, command_timeout_s: float = 30.0,
+                 interpolation: str = "auto",
                  payload_timeout_s: float = 2.0, ftp_password: str = "") -> None:
         if not (time_scale > 0 and math.isfinite(time_scale)):
             raise ValueError(f"time_scale: expected a positive number, got {time_scale}")
@@ -244,6 +319,11 @@ class Dx200Emulator:
         if segment_length is None:
             segment_length = kinematics_segment_length() or tcp_chord_length
         self.segment_length: SegmentLength = segment_length
+        if interpolation not in ("auto", "joint", "tcp"):
+            raise ValueError(f"interpolation: expected auto, joint or tcp, got {interpolation!r}")
+        self.tcp_path = TcpLinearPath.from_core() if interpolation in ("auto", "tcp") else None
+        if interpolation == "tcp" and self.tcp_path is None:
+            raise ValueError("interpolation='tcp' needs the kinematics of arcloop.core and urdf/cell.urdf")
         self.limits = limits or load_machine_limits()
         self.validation = validation or ValidationConfig(limits=self.limits)
         if self.validation.limits is None:
@@ -480,7 +560,13 @@ class Dx200Emulator:
             if m.plus is not None and m.op == "MOVL" and st_vj is not None:
                 t_station = self._joint_time(sq1 - sq0, st_vj, "D500B")
             duration, speed = max(t_robot, t_station), v
-        return _Step(job.name, inst.index, frame.steps[frame.pc], m.op, duration, length, speed, rq0, rq1, sq0, sq1)
+        step = _Step(job.name, inst.index, frame.steps[frame.pc], m.op, duration, length, speed, rq0, rq1, sq0, sq1)
+        if m.op != "MOVJ" and self.tcp_path is not None and length > 1e-6:
+            try:
+                step.path = self.tcp_path.prepare(rq0, rq1, sq0, sq1, coordinated)
+            except Exception:  # kinematics refused the poses: joint interpolation for this step
+                log.exception("TCP path of line %d failed; joint interpolation", inst.index)
+        return step
 
     # ---- commands (called under the lock) --------------------------------------------------------
     def _cmd_start(self, name: str) -> None:
@@ -590,8 +676,11 @@ class Dx200Emulator:
                     st.elapsed += avail
                     self.sim_time = t_end
                     f = st.elapsed / st.duration if st.duration > 0 else 1.0
-                    self.robot_q = st.rq0 + (st.rq1 - st.rq0) * f
                     self.station_q = st.sq0 + (st.sq1 - st.sq0) * f
+                    q = None
+                    if st.path is not None:
+                        q = self.tcp_path.at(st.path, f, self.station_q, self.robot_q)  # type: ignore[union-attr]
+                    self.robot_q = q if q is not None else st.rq0 + (st.rq1 - st.rq0) * f
                     return
                 self.sim_time += max(remaining, 0.0)
                 self.robot_q, self.station_q = st.rq1.copy(), st.sq1.copy()
