@@ -305,3 +305,46 @@ def test_cli_check_and_write(tmp_path, layer, layer_text):
     (tmp_path / "short.json").write_text(json.dumps(data))
     r = _cli("jbi", "write", str(tmp_path / "short.json"), "--out", str(tmp_path / "out3"))
     assert r.returncode == 1 and "speeds" in r.stderr
+
+
+def test_pulse_tables_agree_with_the_kinematics_model(layer):
+    """dx200_constants (Python, the writer) and the C++ kinematics (the daemon) must convert alike."""
+    try:
+        from arcloop import core
+        CellModel = core.CellModel
+    except (ImportError, AttributeError):
+        pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
+    from arcloop.paths import URDF_DIR
+    model = CellModel.from_urdf_file(str(URDF_DIR / "cell.urdf"))
+    for machine, name in (("MA2010", "ma2010"), ("MA1440", "ma1440"), ("D500B", "d500b")):
+        assert np.allclose(np.asarray(model.pulses_per_degree(name)), dx.PULSES_PER_DEG[machine], rtol=0, atol=1e-9)
+    lj, _ = layer
+    assert np.array_equal(np.asarray(core.joints_to_pulses(model, "ma2010", lj.robot_q)),
+                          dx.rad_to_pulses(lj.robot_q, "MA2010"))
+    assert np.array_equal(np.asarray(core.joints_to_pulses(model, "d500b", lj.station_q)),
+                          dx.rad_to_pulses(lj.station_q, "D500B"))
+
+
+def test_cli_write_from_a_plan_file(tmp_path):
+    try:
+        from arcloop import planner
+        from arcloop.process import load_process
+    except ImportError:
+        pytest.skip("the planner (branch model) is not merged")
+    from arcloop.paths import REPO
+    plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
+                             load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
+    plan.save(tmp_path / "plan.npz")
+    r = _cli("jbi", "write", "--plan", str(tmp_path / "plan.npz"), "--layer-index", "5", "--out", str(tmp_path / "o"),
+             "--v-min", "3", "--v-max", "17")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    job = parse_job(Path(out["files"][0]).read_text())
+    pi, si = plan.traversal(5)
+    assert plan.directions[5] == -1 and pi[0] == plan.n_segments      # layer 5 is driven backwards
+    first = job.position("C00000")                                      # no approach: C00000 is the first point
+    assert list(first.values) == list(dx.rad_to_pulses(plan.q_robot[5][pi[0]], "MA2010"))
+    speeds = [i.motion.speed for i in job.instructions if i.op == "MOVL"]
+    assert speeds == [float(format_speed(v)) for v in plan.v_nom[5][si]]
+    r = _cli("jbi", "write", "--plan", str(tmp_path / "plan.npz"), "--layer-index", "999", "--out", str(tmp_path / "o"))
+    assert r.returncode == 1 and "layer" in r.stderr
