@@ -214,6 +214,12 @@ class BuildStore:
                            (layer, k, vals[0], vals[1], int(count[k]), vals[2]))
             db.execute("UPDATE layers SET state = 'complete', completed_at = ? WHERE layer = ?", (time.time(), layer))
 
+    def shift_heights(self, layer: int, delta_mm: float) -> None:
+        """Adds delta to a completed layer's heights and errors (the base-layer offset calibration)."""
+        with self._tx() as db:
+            db.execute("UPDATE heights SET height_mm = height_mm + ?, error_mm = error_mm + ? WHERE layer = ?",
+                       (delta_mm, delta_mm, layer))
+
     def layer(self, layer: int) -> LayerRecord:
         row = self._db.execute(
             "SELECT layer, state, dh_target, v_cmd, solver, job_name, job_text, attempts, started_at, completed_at "

@@ -17,6 +17,7 @@ from . import __version__
 COMMANDS: list[tuple[str, str, str]] = [
     ("status", "arcloop.commands.status", "query a running daemon's status"),
     ("config", "arcloop.commands.config_cmd", "check a config file or print the config schema"),
+    ("build", "arcloop.commands.build", "build a part layer by layer (closed or open loop) against the twin or a cell"),
     ("report", "arcloop.commands.report", "write report.json and plots for a build folder"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
     ("jbi", "arcloop.commands.jbi", "check INFORM .JBI jobs, or write a planned layer as a job"),

@@ -186,12 +186,19 @@ class Sequencer:
         end = self.plan.layers if last is None else min(last, self.plan.layers)
         old = signal.signal(signal.SIGINT, self.request_stop)
         try:
+            from .daemon_link import DaemonUnavailable
+            from .dx200_client import Dx200Error
+
             for i in range(start, end):
                 try:
                     outcome = self.run_layer(i)
                 except Paused as p:
                     self.store.event("pause", str(p), layer=i)
                     raise
+                except DaemonUnavailable as e:
+                    raise Paused(f"layer {i}: {e}") from None
+                except Dx200Error as e:
+                    raise Paused(f"layer {i}: the controller: {e}") from None
                 if self.progress:
                     self.progress(outcome, end)
                 if self.on_layer_done:

@@ -17,7 +17,16 @@ from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="twin_command", metavar="{dx200,calibrate}", required=True)
+    sub = p.add_subparsers(dest="twin_command", metavar="{dx200,calibrate,run}", required=True)
+    r = sub.add_parser("run", help="the twin cell: emulator + plant + IR camera (what `arcloop build --cell twin` starts)")
+    r.add_argument("--plan", required=True, help="the plan file (arcloop plan / arcloop build write it)")
+    r.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (the daemon's)")
+    r.add_argument("--state-to", default=None, metavar="HOST:PORT", help="where the UDP state stream goes")
+    r.add_argument("--time-scale", type=float, default=20.0, help="controller seconds per wall second")
+    r.add_argument("--fps", type=float, default=15.0, help="camera frames per controller second")
+    r.add_argument("--plant", default=None, help="plant parameters (default: config/twin/plant.yaml)")
+    r.add_argument("--state", default=None, help="restore the part from this plant state (npz)")
+    r.add_argument("--seed", type=int, default=0, help="random seed of the plant and the camera")
     d = sub.add_parser("dx200", help="run the DX200 controller emulator (FTP, port-80 commands, UDP state)")
     d.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     d.add_argument("--ftp-port", type=int, default=0, help="FTP port (0: a free one)")
@@ -37,7 +46,49 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.twin_command == "calibrate":
         return _run_calibrate(args)
+    if args.twin_command == "run":
+        return _run_cell(args)
     return _run_dx200(args)
+
+
+def _run_cell(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import signal
+    import sys
+    import threading
+
+    from .. import schema
+    from ..bus import open_session
+    from ..config import ZenohConfig, load_cell_config
+    from ..paths import CONFIG_DIR
+    from ..planner import Plan
+    from ..twin.cell import TwinCell, TwinSettings
+    from ..twin.dx200_emulator import parse_host_port
+    from ..twin.plant import load_plant_params
+
+    cfg = load_cell_config(args.config)
+    plan = Plan.load(args.plan)
+    params = load_plant_params(args.plant or CONFIG_DIR / "twin" / "plant.yaml")
+    state_to = parse_host_port(args.state_to) if args.state_to else None
+    zcfg = ZenohConfig(mode="peer", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
+    session = open_session(zcfg)
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    twin = TwinCell(cfg, plan, params, session, state_to,
+                    TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed),
+                    state_file=Path(args.state) if args.state else None)
+    try:
+        ports = twin.start()
+        print(json.dumps({"ready": True, **ports, "pid": os.getpid(), "time_scale": args.time_scale}), flush=True)
+        while not done.wait(0.5):
+            pass
+    finally:
+        twin.stop()
+        session.close()
+    _ = schema, sys
+    return 0
 
 
 def _run_dx200(args: argparse.Namespace) -> int:
