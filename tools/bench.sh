@@ -5,3 +5,5 @@ cd "$(dirname "$0")/.."
 PY=.venv/bin/python
 echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
+echo "== Speed-profile optimizer vs NLopt, SciPy L-BFGS-B, OSQP (bench/speed_optimizer_bench.py)"
+PYTHONPATH=python/supervisor $PY bench/speed_optimizer_bench.py

@@ -32,8 +32,24 @@ SpeedProblemCheck Fail(const char* argument, const char* message, int index = -1
   return c;
 }
 
-// f(v) = exp(b) v^a, element-wise, into out.
+// f(v) = exp(b) v^a.
 inline double Deposit(double a, double b, double v) { return std::exp(b + a * std::log(v)); }
+
+// (1 + x)^a - 1 without cancellation: the binomial series for small |x| (the last Newton steps, where
+// it is exact to rounding and much cheaper), expm1(a log1p(x)) otherwise.
+inline double PowerMinusOne(double x, double a) {
+  if (x == 0.0) return 0.0;
+  if (std::abs(x) < 1e-3) {
+    // Terms up to x^6; the first dropped one is below |a| 1e-21 relative to a x.
+    double s = 1.0 + (a - 5.0) / 6.0 * x;
+    s = 1.0 + (a - 4.0) / 5.0 * x * s;
+    s = 1.0 + (a - 3.0) / 4.0 * x * s;
+    s = 1.0 + (a - 2.0) / 3.0 * x * s;
+    s = 1.0 + (a - 1.0) / 2.0 * x * s;
+    return a * x * s;
+  }
+  return std::expm1(a * std::log1p(x));
+}
 
 }  // namespace
 
@@ -325,8 +341,9 @@ TridiagonalBoxQp::Result TridiagonalBoxQp::Pdas(
         result.positive_pivots = false;
         return result;
       }
-      cp_[k] = sup / denom;
-      dp_[k] = (rhs - (sub != 0.0 ? sub * dp_[k - 1] : 0.0)) / denom;
+      const double inv = 1.0 / denom;  // one division on the sweep's serial dependency chain
+      cp_[k] = sup * inv;
+      dp_[k] = (rhs - (sub != 0.0 ? sub * dp_[k - 1] : 0.0)) * inv;
     }
     p[n - 1] = dp_[n - 1];
     for (Eigen::Index k = n - 2; k >= 0; --k) p[k] = dp_[k] - cp_[k] * p[k + 1];
@@ -417,58 +434,6 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, SpeedSolutio
 }
 
 namespace {
-
-// Everything the active-set solve needs per iteration, on the workspace's vectors.
-struct Evaluator {
-  const SpeedProblem& pr;
-  Eigen::Index n;
-
-  // f, r, g at v from scratch; returns F.
-  double Full(const Eigen::VectorXd& v, Eigen::VectorXd& f, Eigen::VectorXd& r, Eigen::VectorXd& g) const {
-    for (Eigen::Index k = 0; k < n; ++k) {
-      f[k] = Deposit(pr.a, pr.b, v[k]);
-      r[k] = pr.dh_target[k] - f[k];
-    }
-    Gradient(v, f, r, g);
-    return Objective(v, r);
-  }
-  double Objective(const Eigen::VectorXd& v, const Eigen::VectorXd& r) const {
-    double data = 0.0, smooth = 0.0, prox = 0.0;
-    for (Eigen::Index k = 0; k < n; ++k) {
-      data += pr.weights[k] * r[k] * r[k];
-      if (k + 1 < n) smooth += (v[k + 1] - v[k]) * (v[k + 1] - v[k]);
-      if (pr.alpha > 0.0) prox += (v[k] - pr.v_prev[k]) * (v[k] - pr.v_prev[k]);
-    }
-    return data + pr.beta * smooth + pr.alpha * prox;
-  }
-  void Gradient(const Eigen::VectorXd& v, const Eigen::VectorXd& f, const Eigen::VectorXd& r,
-                Eigen::VectorXd& g) const {
-    const double tb = 2.0 * pr.beta;
-    for (Eigen::Index k = 0; k < n; ++k) {
-      double gk = -2.0 * pr.weights[k] * r[k] * (pr.a * f[k] / v[k]);
-      if (k > 0) gk += tb * (v[k] - v[k - 1]);
-      if (k + 1 < n) gk -= tb * (v[k + 1] - v[k]);
-      if (pr.alpha > 0.0) gk += 2.0 * pr.alpha * (v[k] - pr.v_prev[k]);
-      g[k] = gk;
-    }
-  }
-  // F(v + s) - F(v) without cancellation; df_k = f(v_k + s_k) - f(v_k).
-  double Delta(const Eigen::VectorXd& v, const Eigen::VectorXd& s, const Eigen::VectorXd& f,
-               const Eigen::VectorXd& r, Eigen::VectorXd& df) const {
-    double data = 0.0, smooth = 0.0, prox = 0.0;
-    for (Eigen::Index k = 0; k < n; ++k) {
-      const double d = s[k] == 0.0 ? 0.0 : f[k] * std::expm1(pr.a * std::log1p(s[k] / v[k]));
-      df[k] = d;
-      data += pr.weights[k] * d * (d - 2.0 * r[k]);
-      if (k + 1 < n) {
-        const double ds = s[k + 1] - s[k];
-        smooth += ds * (2.0 * (v[k + 1] - v[k]) + ds);
-      }
-      if (pr.alpha > 0.0) prox += s[k] * (2.0 * (v[k] - pr.v_prev[k]) + s[k]);
-    }
-    return data + pr.beta * smooth + pr.alpha * prox;
-  }
-};
 
 double NloptObjective(unsigned n, const double* x, double* grad, void* data);
 
@@ -577,10 +542,69 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
   }
 
   // ---- Newton / Gauss-Newton SQP with the tridiagonal active-set QP ----------------------------------
+  // Per iteration: one fused pass (step update, gradient, KKT residual, curvatures, QP bounds), the QP
+  // (a few O(n) sweeps), and one fused pass per line-search trial (trial point, objective decrease).
   const SpeedProblem& pr = problem;
-  Evaluator ev{pr, n};
-  double F = ev.Full(w.v, w.f, w.r, w.g);
+  const double a = pr.a, tb = 2.0 * pr.beta, ta = 2.0 * pr.alpha;
+  const bool prox = pr.alpha > 0.0;
+  for (Eigen::Index k = 0; k < n; ++k) {
+    w.f[k] = Deposit(pr.a, pr.b, w.v[k]);
+    w.r[k] = pr.dh_target[k] - w.f[k];
+  }
   info.function_evaluations = 1;
+  double diag_scale = 0.0;
+  // Gradient, KKT residual, curvatures and QP bounds at w.v; with `step`, first moves v to vt
+  // (f += df). Returns the KKT residual.
+  auto prepare = [&](bool step) {
+    if (step) {
+      for (Eigen::Index k = 0; k < n; ++k) {
+        w.v[k] = w.vt[k];
+        w.f[k] += w.df[k];
+        w.r[k] = pr.dh_target[k] - w.f[k];
+      }
+    }
+    double kkt = 0.0;
+    diag_scale = 0.0;
+    for (Eigen::Index k = 0; k < n; ++k) {
+      const double vk = w.v[k], fk = w.f[k], rk = w.r[k], wk = pr.weights[k];
+      const double iv = 1.0 / vk;
+      const double fp = a * fk * iv;
+      double gk = -2.0 * wk * rk * fp;
+      double conv = ta;
+      if (k > 0) {
+        gk += tb * (vk - w.v[k - 1]);
+        conv += tb;
+      }
+      if (k + 1 < n) {
+        gk -= tb * (w.v[k + 1] - vk);
+        conv += tb;
+      }
+      if (prox) gk += ta * (vk - pr.v_prev[k]);
+      w.g[k] = gk;
+      const double moved = std::clamp(vk - gk, lo[k], hi[k]) - vk;
+      const double e = std::abs(moved);
+      if (!(e <= kkt)) kkt = e;
+      const double cgn = wk * fp * fp;
+      w.c_gn[k] = cgn;
+      w.c_exact[k] = cgn - wk * rk * (a * (a - 1.0) * fk * iv * iv);
+      w.diag[k] = conv;  // the convex part; curvature added per mode
+      diag_scale = std::max(diag_scale, conv + 2.0 * cgn);
+      w.lower[k] = lo[k] - vk;
+      w.upper[k] = hi[k] - vk;
+    }
+    return kkt;
+  };
+  double kkt = prepare(false);
+  double F = 0.0;
+  {
+    double data = 0.0, smooth = 0.0, px = 0.0;
+    for (Eigen::Index k = 0; k < n; ++k) {
+      data += pr.weights[k] * w.r[k] * w.r[k];
+      if (k + 1 < n) smooth += (w.v[k + 1] - w.v[k]) * (w.v[k + 1] - w.v[k]);
+      if (prox) px += (w.v[k] - pr.v_prev[k]) * (w.v[k] - pr.v_prev[k]);
+    }
+    F = data + pr.beta * smooth + pr.alpha * px;
+  }
   if (!Finite(F)) {
     write_solution();
     return finish(SpeedSolveStatus::kNumericalError);
@@ -593,10 +617,8 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
       w.state[k] = (w.v[k] <= lo[k] && w.g[k] > 0.0) ? -1 : ((w.v[k] >= hi[k] && w.g[k] < 0.0) ? +1 : 0);
     }
   }
-  w.off.setConstant(-2.0 * pr.beta);
-  const double a = pr.a;
+  w.off.setConstant(-tb);
   SpeedSolveStatus status = SpeedSolveStatus::kMaxIterations;
-  double kkt = ProjectedGradientResidual(pr, w.v, w.g);
   for (int iter = 0;; ++iter) {
     if (!Finite(kkt)) {
       status = SpeedSolveStatus::kNumericalError;
@@ -611,29 +633,20 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
       break;
     }
     info.iterations = iter + 1;
-    // Curvatures of the data term per segment: exact f'^2 - r f'' and Gauss-Newton f'^2.
-    double diag_scale = 0.0;
-    for (Eigen::Index k = 0; k < n; ++k) {
-      const double fk = w.f[k], vk = w.v[k];
-      const double fp = a * fk / vk;
-      const double fpp = a * (a - 1.0) * fk / (vk * vk);
-      w.c_gn[k] = pr.weights[k] * fp * fp;
-      w.c_exact[k] = pr.weights[k] * (fp * fp - w.r[k] * fpp);
-      const double deg = (k > 0 ? 1.0 : 0.0) + (k + 1 < n ? 1.0 : 0.0);
-      w.diag[k] = 2.0 * pr.beta * deg + 2.0 * pr.alpha;  // the convex part; curvature added below
-      diag_scale = std::max(diag_scale, w.diag[k] + 2.0 * w.c_gn[k]);
-      w.lower[k] = lo[k] - w.v[k];
-      w.upper[k] = hi[k] - w.v[k];
-    }
     const double reg = 1e-13 * (diag_scale > 0.0 ? diag_scale : 1.0);
 
-    // Try the exact Hessian first (quadratic convergence), then the convexified one.
+    // The exact Hessian first (quadratic convergence), then the convexified one (r f'' dropped where it
+    // lowers the curvature: an M-matrix, so the active-set QP converges).
     bool have_step = false;
     for (int mode = set.second_order_term ? 0 : 1; mode < 2 && !have_step; ++mode) {
-      for (Eigen::Index k = 0; k < n; ++k) {
-        const double c = mode == 0 ? w.c_exact[k] : std::max(w.c_exact[k], w.c_gn[k]);
-        w.diag[k] = 2.0 * pr.beta * ((k > 0 ? 1.0 : 0.0) + (k + 1 < n ? 1.0 : 0.0)) + 2.0 * pr.alpha +
-                    2.0 * c + reg;
+      if (mode == 0) {
+        for (Eigen::Index k = 0; k < n; ++k) w.diag[k] += 2.0 * w.c_exact[k] + reg;
+      } else {
+        for (Eigen::Index k = 0; k < n; ++k) {
+          const double conv = set.second_order_term ? w.diag[k] - 2.0 * w.c_exact[k] - reg : w.diag[k];
+          w.diag[k] = conv + 2.0 * std::max(w.c_exact[k], w.c_gn[k]) + reg;
+        }
+        if (set.second_order_term) ++info.hessian_fallbacks;
       }
       w.state_try = w.state;
       const TridiagonalBoxQp::Result qr =
@@ -641,7 +654,6 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
       info.qp_iterations += qr.iterations;
       info.bound_changes += qr.bound_changes;
       info.interior_point_iterations += qr.interior_point_iterations;
-      if (mode == 1 && set.second_order_term) ++info.hessian_fallbacks;
       if (qr.converged && w.g.dot(w.p) < 0.0) {
         have_step = true;
         w.state = w.state_try;
@@ -660,24 +672,35 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
                                                    : SpeedSolveStatus::kLineSearchFailed;
       break;
     }
-    // Armijo backtracking on the true objective.
+    // Armijo backtracking on the true objective; F(vt) - F(v) is summed term by term without
+    // cancellation (df = f expm1(a log1p(s/v))), so the test stays meaningful at 1e-12 KKT.
     bool accepted = false;
     double t = 1.0;
     for (int ls = 0; ls < set.max_line_search_steps; ++ls, t *= 0.5) {
       bool moved = false;
+      double data = 0.0, smooth = 0.0, px = 0.0, gts = 0.0, s_prev = 0.0;
       for (Eigen::Index k = 0; k < n; ++k) {
         double vt;
         if (t == 1.0 && w.state[k] < 0) vt = lo[k];
         else if (t == 1.0 && w.state[k] > 0) vt = hi[k];
         else vt = std::clamp(w.v[k] + t * w.p[k], lo[k], hi[k]);
         w.vt[k] = vt;
-        w.s_step[k] = vt - w.v[k];
-        moved = moved || w.s_step[k] != 0.0;
+        const double sk = vt - w.v[k];
+        moved = moved || sk != 0.0;
+        gts += w.g[k] * sk;
+        const double d = w.f[k] * PowerMinusOne(sk / w.v[k], a);
+        w.df[k] = d;
+        data += pr.weights[k] * d * (d - 2.0 * w.r[k]);
+        if (k > 0) {
+          const double ds = sk - s_prev;
+          smooth += ds * (2.0 * (w.v[k] - w.v[k - 1]) + ds);
+        }
+        if (prox) px += sk * (2.0 * (w.v[k] - pr.v_prev[k]) + sk);
+        s_prev = sk;
       }
       if (!moved) break;
-      const double delta = ev.Delta(w.v, w.s_step, w.f, w.r, w.df);
+      const double delta = data + pr.beta * smooth + pr.alpha * px;
       ++info.function_evaluations;
-      const double gts = w.g.dot(w.s_step);
       if (Finite(delta) && delta <= set.armijo_c1 * gts && gts < 0.0) {
         accepted = true;
         F += delta;
@@ -689,13 +712,7 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
                                                    : SpeedSolveStatus::kLineSearchFailed;
       break;
     }
-    for (Eigen::Index k = 0; k < n; ++k) {
-      w.v[k] = w.vt[k];
-      w.f[k] += w.df[k];
-      w.r[k] = pr.dh_target[k] - w.f[k];
-    }
-    ev.Gradient(w.v, w.f, w.r, w.g);
-    kkt = ProjectedGradientResidual(pr, w.v, w.g);
+    kkt = prepare(true);
   }
   write_solution();
   // Report the objective and KKT residual of the returned point from scratch (true gradient).
