@@ -595,6 +595,7 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
     return kkt;
   };
   double kkt = prepare(false);
+  const double kkt_start = kkt;
   double F = 0.0;
   {
     double data = 0.0, smooth = 0.0, px = 0.0;
@@ -638,15 +639,18 @@ SpeedSolveStatus SpeedOptimizer::Solve(const SpeedProblem& problem, const Eigen:
     // The exact Hessian first (quadratic convergence), then the convexified one (r f'' dropped where it
     // lowers the curvature: an M-matrix, so the active-set QP converges).
     bool have_step = false;
-    for (int mode = set.second_order_term ? 0 : 1; mode < 2 && !have_step; ++mode) {
+    // Far from the solution the convexified (Gauss-Newton) model takes the better steps; near it the
+    // exact Hessian converges quadratically.
+    const bool exact = set.second_order_term && !(kkt > set.exact_hessian_below * kkt_start);
+    for (int mode = exact ? 0 : 1; mode < 2 && !have_step; ++mode) {
       if (mode == 0) {
         for (Eigen::Index k = 0; k < n; ++k) w.diag[k] += 2.0 * w.c_exact[k] + reg;
       } else {
         for (Eigen::Index k = 0; k < n; ++k) {
-          const double conv = set.second_order_term ? w.diag[k] - 2.0 * w.c_exact[k] - reg : w.diag[k];
+          const double conv = exact ? w.diag[k] - 2.0 * w.c_exact[k] - reg : w.diag[k];
           w.diag[k] = conv + 2.0 * std::max(w.c_exact[k], w.c_gn[k]) + reg;
         }
-        if (set.second_order_term) ++info.hessian_fallbacks;
+        if (exact) ++info.hessian_fallbacks;
       }
       w.state_try = w.state;
       const TridiagonalBoxQp::Result qr =

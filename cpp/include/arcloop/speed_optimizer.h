@@ -11,9 +11,11 @@
 // beta [mm^2 / (mm/s)^2] = 1/dv_max^2 in the lab's units; alpha [mm^2 / (mm/s)^2].
 //
 // Method (kActiveSet): a Newton / Gauss-Newton SQP outer loop. Each iteration forms the tridiagonal
-// Hessian model H = 2 W (f'^2 - r f'') + 2 beta D^T D + 2 alpha I (the exact Hessian; when the
-// second-order residual term r f'' would make a segment's curvature small or negative it is replaced by
-// the Gauss-Newton curvature f'^2, which keeps H a symmetric M-matrix), solves the box-constrained QP
+// Hessian model H = 2 W c + 2 beta D^T D + 2 alpha I with c the exact curvature f'^2 - r f'' near the
+// solution (quadratic convergence; if that H is not positive definite on the free set, or gives no
+// descent, the step is recomputed with the convexified model) and the convexified curvature
+// max(f'^2 - r f'', f'^2) far from it (a symmetric M-matrix, better steps from a poor start); solves
+// the box-constrained QP
 //   min g^T p + 1/2 p^T H p,  v_min - v <= p <= v_max - v
 // with a primal-dual active-set method (several bound changes per iteration, one O(n) Thomas solve per
 // iteration, warm-started from the previous active set), then an Armijo backtracking line search on the
@@ -69,6 +71,9 @@ struct SpeedOptimizerSettings {
   int max_line_search_steps{60};           ///< backtracking halvings per outer iteration
   double armijo_c1{1e-4};                  ///< sufficient-decrease constant
   bool second_order_term{true};            ///< use the exact Hessian (with r f'') where it is safe
+  /// The exact Hessian is used once the KKT residual is below this fraction of its value at the start
+  /// (before: the convexified Gauss-Newton model, which takes better steps far from the solution).
+  double exact_hessian_below{0.1};
   bool warm_start_active_set{true};        ///< start the first QP from the previous solve's active set
   double nlopt_ftol_rel{1e-15};            ///< NLopt relative objective tolerance
   double nlopt_xtol_rel{1e-13};            ///< NLopt relative step tolerance
