@@ -5,7 +5,8 @@ dh_min = 1.486 and dh_max = 1.859 mm around the tube, minus a random height erro
 layer; hot model a=-0.37, b=1.215 and cold model a=-0.4619, b=1.647 alternating; bounds 3..17 mm/s;
 beta = 0.11; initial guess = the nominal speeds, as the lab did) it prints median solve times of
 
-  ours        arcloop.core.solve_speed_profile (C++ time of the solve, and the Python call's wall time)
+  ours        arcloop.core.solve_speed_profile (C++ time of the solve, and the Python call's wall time),
+              from the nominal speeds, from its default start, and from the previous layer's answer
   nlopt       the same C++ interface with NLopt LD_LBFGS (the reference solver of the tests)
   scipy-lab   scipy.optimize.minimize(method="L-BFGS-B", bounds, default options, finite-difference
               gradient): the lab's call
@@ -115,8 +116,9 @@ def timed(fn, repeats):
 
 
 def bench_n(n: int, instances: int, reps: dict, skip_scipy_lab: bool):
-    rows = {k: {"t": [], "F": [], "ok": []} for k in ("ours", "ours_default", "ours_wall", "nlopt", "scipy-lab",
-                                                          "scipy-grad", "osqp", "osqp_solve", "ours_qp")}
+    rows = {k: {"t": [], "F": [], "ok": []} for k in ("ours", "ours_default", "ours_warm", "ours_wall", "nlopt",
+                                                          "scipy-lab", "scipy-grad", "osqp", "osqp_solve",
+                                                          "ours_qp")}
     import osqp
 
     for i in range(instances):
@@ -136,6 +138,14 @@ def bench_n(n: int, instances: int, reps: dict, skip_scipy_lab: bool):
                                       for _ in range(reps["ours"])]
         rows["ours_default"]["F"].append(objective(rd.v, dh, a, b, BETA))
         rows["ours_default"]["ok"].append(rd.converged)
+        # ours in the closed loop: v0 = the previous layer's answer (same part, another height error).
+        dh_prev, _, _, _ = layer_instance(n, 1000 * n + i + 500)
+        v_prev_layer = core.solve_speed_profile(dh_prev, a, b, V_MIN, V_MAX, BETA, v0=v_nom).v
+        rw = core.solve_speed_profile(dh, a, b, V_MIN, V_MAX, BETA, v0=v_prev_layer)
+        rows["ours_warm"]["t"] += [core.solve_speed_profile(dh, a, b, V_MIN, V_MAX, BETA, v0=v_prev_layer).solve_time
+                                   for _ in range(reps["ours"])]
+        rows["ours_warm"]["F"].append(objective(rw.v, dh, a, b, BETA))
+        rows["ours_warm"]["ok"].append(rw.converged)
         # NLopt LD_LBFGS behind the same C++ interface.
         rn = None
         t = []
@@ -215,6 +225,7 @@ def main() -> int:
         med[n] = m
         objs[n] = {k: (float(np.mean(v["F"])) if v["F"] else None) for k, v in rows.items()}
         labels = [("ours", "ours (C++ solve)"), ("ours_default", "ours, default start (C++)"),
+                  ("ours_warm", "ours, v0 = previous layer"),
                   ("ours_wall", "ours (Python call)"), ("nlopt", "NLopt LD_LBFGS"),
                   ("scipy-lab", "SciPy L-BFGS-B, lab settings"), ("scipy-grad", "SciPy L-BFGS-B, analytic grad"),
                   ("ours_qp", "ours: one GN QP"), ("osqp", "OSQP: same QP (setup+solve)"),
@@ -232,7 +243,8 @@ def main() -> int:
                 d = np.array(rows[key]["F"]) - F_ours
                 print(f"{'':>5}   objective(ours) - objective({key}) per instance: min {-d.max():+.3e}, "
                       f"max {-d.min():+.3e} (negative = ours lower)")
-        print(f"{'':>5}   ours converged on {sum(rows['ours']['ok'])}/{len(rows['ours']['ok'])} instances; "
+        ok = rows["ours"]["ok"] + rows["ours_default"]["ok"] + rows["ours_warm"]["ok"]
+        print(f"{'':>5}   ours converged on {sum(ok)}/{len(ok)} solves (3 starts); "
               f"QP objective ours - OSQP: {np.mean(np.array(rows['ours_qp']['F']) - np.array(rows['osqp']['F'])):+.3e}")
     print()
     if 48 in med and med[48]["scipy-lab"] is not None:
@@ -242,7 +254,8 @@ def main() -> int:
         print(f"target n=48: SciPy lab / ours = {s:.0f}x (C++ time), {sw:.0f}x (Python call) "
               f"[>= 100x: {'met' if sw >= 100 and eq else 'NOT met'}; objective ours <= lab: {eq}]")
     if 48 in med and 5000 in med:
-        for key, what in (("ours", "start = nominal speeds"), ("ours_default", "default start")):
+        for key, what in (("ours", "start = nominal speeds"), ("ours_default", "default start"),
+                          ("ours_warm", "v0 = previous layer")):
             g = med[5000][key] / med[48][key]
             print(f"target linear growth ({what}): ours(5000) / ours(48) = {g:.1f}x (C++ time) [<= 150x: "
                   f"{'met' if g <= 150 else 'NOT met'}]; per segment {med[48][key] / 48 * 1e9:.0f} ns at n=48, "

@@ -151,7 +151,7 @@ TEST(SpeedOptimizer, GradientMatchesFiniteDifferences) {
 
 TEST(SpeedOptimizer, KktHoldsOnRandomInstances) {
   std::mt19937 rng(20261213);
-  int with_active = 0, with_free = 0;
+  int with_active = 0, with_free = 0, with_crossover = 0;
   for (const Case& c : Cases()) {
     SCOPED_TRACE(testing::Message() << "n=" << c.n << " beta=" << c.beta << " active=" << c.active);
     SpeedProblem p = MakeCase(c, rng);
@@ -173,7 +173,10 @@ TEST(SpeedOptimizer, KktHoldsOnRandomInstances) {
     const int n_active = static_cast<int>((sol.active.array() != 0).count());
     if (n_active > 0) ++with_active;
     if (n_active == 0) ++with_free;
+    if (sol.info.interior_point_iterations > 0) ++with_crossover;
   }
+  // The strongly smoothed cold starts exercise the interior-point crossover of the QP.
+  EXPECT_GT(with_crossover, 0);
   // The instance set really covers both regimes.
   EXPECT_GT(with_active, 10);
   EXPECT_GT(with_free, 10);
@@ -469,6 +472,13 @@ TEST(TridiagonalBoxQp, SatisfiesTheQpKktConditions) {
         if (state[k] < 0) { EXPECT_EQ(p[k], lo[k]); EXPECT_GE(z, -1e-12); }
         if (state[k] > 0) { EXPECT_EQ(p[k], hi[k]); EXPECT_LE(z, 1e-12); }
       }
+      // From the worst guess (everything at its lower bound) the same answer comes out.
+      Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1> bad = Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1>::Constant(n, -1);
+      Eigen::VectorXd p2(n);
+      const auto res2 = qp.Solve(diag, off, g, lo, hi, 400, bad, p2);
+      ASSERT_TRUE(res2.converged);
+      EXPECT_LT((p2 - p).lpNorm<Eigen::Infinity>(), 1e-9);
+      EXPECT_EQ(bad, state);
       // Warm start from the answer: one iteration, no change.
       const auto again = qp.Solve(diag, off, g, lo, hi, 200, state, p);
       EXPECT_EQ(again.iterations, 1);
