@@ -21,19 +21,25 @@ Run: PYTHONPATH=python/supervisor .venv/bin/python bench/speed_optimizer_bench.p
 """
 from __future__ import annotations
 
-import argparse
-import contextlib
 import os
-import statistics
-import sys
-import time
-import warnings
 
-import numpy as np
-import scipy.sparse as sp
-from scipy.optimize import minimize
+# One BLAS thread: OpenBLAS' idle worker threads spin after each BLAS call and, on a 2-core machine,
+# steal the core the C++ solve runs on (that inflated our medians 2-4x). Set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from arcloop import core
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import statistics  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
+
+from arcloop import core  # noqa: E402
 
 HOT = (-0.37, 1.215)
 COLD = (-0.4619, 1.647)
