@@ -27,9 +27,10 @@
 // solver allocates nothing, never throws and never locks (real-time safe); the NLopt reference solver
 // (kNlopt*) allocates inside NLopt and is meant for tests and benchmarks.
 //
-// Guarantee: whatever the status, the returned v satisfies v_min <= v <= v_max (unless the status is
-// kInvalidInput, when v is left at the clamped initial guess or untouched if the bounds themselves are
-// invalid). When the solver cannot converge it returns the best feasible point it found and says so.
+// Guarantee: whatever the status, the returned v satisfies v_min <= v <= v_max. Exception: kInvalidInput
+// with an invalid problem leaves v untouched (the bounds themselves may be invalid); with a valid problem
+// and an invalid v0, v is the default start (feasible). When the solver cannot converge it returns the
+// best feasible point it found and says so.
 #include <Eigen/Core>
 
 #include <cstdint>
