@@ -344,6 +344,16 @@ class Plan:
         """(point indices in driving order [N+1], segment indices in driving order [N]) of a layer."""
         return traversal_order(int(self.directions[layer]), self.n_segments)
 
+    def layer_moves(self, layer: int, v: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """A layer in driving order, what a job writer needs: joints of the N+1 endpoints and the speed of
+        each of the N moves (``v`` per geometric segment, default v_nom; e.g. the optimiser's speeds)."""
+        pts, segs = self.traversal(layer)
+        speeds = self.v_nom[layer] if v is None else np.asarray(v, float)
+        if speeds.shape != (self.n_segments,):
+            raise ValueError(f"v: expected {self.n_segments} speeds (one per segment), got shape {speeds.shape}")
+        return {"points": pts, "segments": segs, "q_robot": self.q_robot[layer, pts], "q_pos": self.q_pos[layer, pts],
+                "v_mm_s": speeds[segs], "reachable": self.reachable[layer, pts]}
+
     def flatten_height(self, p_P: np.ndarray) -> np.ndarray:
         """Flattened height (mm above the table) of points in the part frame, shape (..., 3).
 

@@ -77,6 +77,11 @@ def test_demo_part_closed_form_values(plan45, hot):
     np.testing.assert_array_equal(plan45.directions[:4], [1, -1, 1, -1])
     pts_order, seg_order = plan45.traversal(1)
     assert pts_order[0] == 50 and pts_order[-1] == 0 and seg_order[0] == 49
+    moves = plan45.layer_moves(1, v=np.arange(50.0))
+    np.testing.assert_array_equal(moves["v_mm_s"], np.arange(49.0, -1.0, -1.0))
+    np.testing.assert_array_equal(moves["q_robot"][0], plan45.q_robot[1, 50])
+    with pytest.raises(ValueError, match="expected 50 speeds"):
+        plan45.layer_moves(2, v=np.ones(3))
 
 
 def test_nominal_points_lie_on_the_rotated_layers(plan45):
