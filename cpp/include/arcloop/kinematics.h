@@ -8,7 +8,9 @@
 //   B  a machine's base frame (link `<prefix>_base_link`)
 //   F  a robot's flange (Yaskawa convention: z out of the flange, x down at the zero pose)
 //   T  the torch TCP on the MA2010 flange (z = torch axis, pointing from the torch to the work)
-//   C  the camera optical frame on the MA1440 flange (z = optical axis, x right, y down in the image)
+//   C  the camera optical frame on the MA1440 flange (z = optical axis, x right, y down in the image);
+//      the URDF's X_FC is a hand-eye placeholder: a calibrated one composes as X_WC = X_WF(q) * X_FC
+//      (ForwardKinematics(..., ToolFrame::kFlange) times the camera config's transform)
 //   S  the positioner table TCP (D500B, 50 mm above the turntable joint); the part frame is fixed to S
 // Units: positions in mm, angles and joint values in rad, joint velocities in rad/s; DX200
 // pulses only through JointsToPulses / PulsesToJoints (pulses-per-degree table in kinematics.cpp,
