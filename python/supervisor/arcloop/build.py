@@ -57,7 +57,7 @@ class BuildOptions:
     v_min: float = 3.0
     v_max: float = 17.0
     time_scale: float = 20.0
-    fps: float = 15.0
+    fps: float = 30.0
     seed: int = 0
     missing_fraction_max: float = 0.25
 
@@ -112,10 +112,12 @@ class TwinLink:
         self.keys = keys
 
     def _get(self, key: str) -> bytes:
+        errors = []
         for reply in self.session.get(key, timeout=10.0):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
-        raise RuntimeError(f"the twin did not answer {key}")
+            errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
+        raise RuntimeError(f"the twin did not answer {key}: {'; '.join(errors) or 'no reply'}")
 
     def part_state(self) -> bytes:
         return self._get(f"{self.keys.root}/twin/state")
@@ -150,7 +152,9 @@ class Build:
         base = load_cell_config(CONFIG_DIR / "cell.yaml")
         port, udp = free_tcp_port(), free_udp_port()
         data = schema.to_dict(base)
-        data["zenoh"] = {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [],
+        # The daemon is the cell's Zenoh router: the supervisor and the twin are its clients, so
+        # everything routes through it (and any other client on the machine can join the cell).
+        data["zenoh"] = {"mode": "router", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [],
                          "multicast_scouting": False, "retry_max_ms": 1000}
         data["controller"].update({"kind": "twin", "state_host": "127.0.0.1", "state_port": udp})
         data["urdf"] = str(repo_path(base.urdf))
@@ -315,7 +319,8 @@ class Build:
                 daemon.close()
         except Paused as p:
             print(f"\narcloop build: paused: {p}", file=sys.stderr)
-            store.event("pause", str(p))
+            if not store.events("pause"):
+                store.event("pause", str(p))
             self.stop_cell()
             write_report(out)
             store.close()

@@ -167,12 +167,10 @@ class Sequencer:
             if self.twin is not None:
                 flag = self.twin.standoff_flag(i)
                 if flag:
-                    self.store.event("pause", flag, layer=i)
                     raise Paused(flag)
             if missing > self.s.missing_fraction_max * n:
                 why = (f"layer {i}: {missing} of {n} segments have no height (limit "
                        f"{self.s.missing_fraction_max:.0%}): check the camera and the daemon, then resume")
-                self.store.event("pause", why, layer=i)
                 raise Paused(why)
             return LayerOutcome(i, _rmse(e), missing, time.monotonic() - t0)
         return LayerOutcome(i, _rmse(self.store.heights(i)["error_mm"]), 0, 0.0)

@@ -24,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--v-min", type=float, default=3.0, help="slowest torch speed (mm/s)")
     p.add_argument("--v-max", type=float, default=17.0, help="fastest torch speed (mm/s)")
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
-    p.add_argument("--fps", type=float, default=15.0, help="twin: camera frames per controller second")
+    p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
 
 

@@ -71,7 +71,7 @@ def _run_cell(args: argparse.Namespace) -> int:
     plan = Plan.load(args.plan)
     params = load_plant_params(args.plant or CONFIG_DIR / "twin" / "plant.yaml")
     state_to = parse_host_port(args.state_to) if args.state_to else None
-    zcfg = ZenohConfig(mode="peer", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
+    zcfg = ZenohConfig(mode="client", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
     session = open_session(zcfg)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):

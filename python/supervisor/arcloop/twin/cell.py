@@ -111,6 +111,10 @@ class TwinCell:
         self.frames_sent = 0
         self.frames_dropped = 0
         self._stop = threading.Event()
+        self._clock = threading.Condition()
+        self._target = 0.0            # controller time the emulator wants to reach
+        self._next_frame_t = 0.0      # controller time of the next frame
+        self.camera_stalls = 0
         self._thread: threading.Thread | None = None
         self._decls: list[Any] = []
         self._pub = None
@@ -257,29 +261,40 @@ class TwinCell:
         return Scene(t_ns=int(round(t * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=self.plant.hotness,
                      job_line=int(line), layer=-1 if layer is None else int(layer))
 
+    def _gate(self, target: float) -> None:
+        """The emulator's clock asks to advance to `target`: wait until every frame before it is taken."""
+        with self._clock:
+            self._target = target
+            self._clock.notify_all()
+            deadline = time.monotonic() + 2.0  # a stuck camera must not freeze the controller
+            while self._next_frame_t <= target and not self._stop.is_set():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    self.camera_stalls += 1
+                    break
+                self._clock.wait(left)
+
     def _camera_loop(self) -> None:
         period = 1.0 / self.s.fps
-        next_t = 0.0
         while not self._stop.is_set():
-            with self.emu._lock:
-                now = self.emu.sim_time
-            if now < next_t:
-                time.sleep(min(0.02, (next_t - now) / self.s.time_scale))
-                continue
-            next_t = now + period  # a late frame is not made up for: the next one is a period later
+            with self._clock:
+                while self._target < self._next_frame_t and not self._stop.is_set():
+                    self._clock.wait(0.1)
+                frame_t = self._next_frame_t
             try:
                 scene = self._scene()
-                if scene is None:
-                    time.sleep(0.005)
-                    continue
-                frame = self.renderer.render(scene)
-                if frame.delivered:
-                    self._pub.put(frame.message())
-                    self.frames_sent += 1
-                else:
-                    self.frames_dropped += 1
+                if scene is not None:
+                    frame = self.renderer.render(scene)
+                    if frame.delivered:
+                        self._pub.put(frame.message())
+                        self.frames_sent += 1
+                    else:
+                        self.frames_dropped += 1
             except Exception:  # the camera keeps going; the daemon counts what is missing
                 log.exception("twin camera: frame failed")
+            with self._clock:
+                self._next_frame_t = max(frame_t + period, self._next_frame_t)
+                self._clock.notify_all()
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def state_bytes(self) -> bytes:
@@ -294,6 +309,7 @@ class TwinCell:
                     "standoff_flags": {str(k): v for k, v in self.flags.items()},
                     "standoff_limit_mm": self.plant.params.standoff_limit_mm,
                     "frames_sent": self.frames_sent, "frames_dropped": self.frames_dropped,
+                    "camera_stalls": self.camera_stalls,
                     "sim_time_s": self.emu.sim_time}
 
     def start(self) -> dict[str, int]:
@@ -316,10 +332,13 @@ class TwinCell:
         self._decls.append(self.session.liveliness().declare_token(self.keys.alive("twin")))
         self._thread = threading.Thread(target=self._camera_loop, name="twin-camera", daemon=True)
         self._thread.start()
+        self.emu.gate = self._gate
         return ports
 
     def stop(self) -> None:
         self._stop.set()
+        with self._clock:
+            self._clock.notify_all()
         if self._thread:
             self._thread.join(5)
         for d in self._decls:

@@ -361,6 +361,9 @@ class Dx200Emulator:
         self.job_step = 0
         self._stack: list[_Frame] = []
         self._step: _Step | None = None
+        #: optional ``gate(t)``: called by the clock thread before controller time advances to t; it may
+        #: block (the twin's camera uses it so that no frame is skipped)
+        self.gate: Callable[[float], None] | None = None
         self.packets_sent = 0
         self.refused_uploads = 0
         self.callback_errors = 0
@@ -775,6 +778,13 @@ class Dx200Emulator:
                 time.sleep(delay)
             elif delay < -0.5:        # far behind (host stalled): do not burst, resume from now
                 next_wall = time.monotonic()
+            gate = self.gate
+            if gate is not None:
+                # A slower component (the twin's camera) holds the clock until it has caught up:
+                # the twin runs as fast as its slowest part, never faster than time_scale.
+                gate(self.sim_time + dt)
+                if time.monotonic() > next_wall + 0.5:
+                    next_wall = time.monotonic()
             with self._lock:
                 try:
                     self._advance(dt)
