@@ -29,7 +29,7 @@ camera:                        # FLIR A320 on the MA1440 flange (docs/flame.md)
   distortion: [-0.666, 21.50, 0.0124, 4.6e-5, -284.7]   # k1 k2 p1 p2 k3; folds at ~205 px from (cx, cy)
   # Hand-eye X_FC: optical axis along the flange z, image down along the flange x, 80 mm out of
   # the flange (the URDF's camera link). With the MA1440 at about (0.48, 0.50, -1.24, 0, 1.48, 0) rad
-  # the camera sits 500 mm from the arc, looking 15 deg down at it (cpp/tests/flame/height_estimator_test.cpp).
+  # the camera sits 500 mm from the arc, looking 15 deg down at it (docs/flame.md).
   hand_eye_rotation: [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]
   hand_eye_translation_mm: [0, 0, 80]
   source:

@@ -80,12 +80,18 @@ struct Scene {
     h.z() = 0;
     h.normalize();  // horizontal, from the camera robot towards the flame
     const double down = 15 * M_PI / 180;
-    const Eigen::Vector3d view = std::cos(down) * h - std::sin(down) * Eigen::Vector3d::UnitZ();
+    Eigen::Vector3d view = std::cos(down) * h - std::sin(down) * Eigen::Vector3d::UnitZ();
+    // Aim 20 mm above and 60 mm beside the flame, so it sits ~95 px off the principal point,
+    // where the lens distortion moves it by more than half a pixel.
+    const Eigen::Vector3d side = h.cross(Eigen::Vector3d::UnitZ());
+    const Eigen::Vector3d p_W_aim = p_WF + 20.0 * Eigen::Vector3d::UnitZ() + 60.0 * side;
+    const Eigen::Vector3d p_W_cam = p_WF - 500.0 * view;
+    view = (p_W_aim - p_W_cam).normalized();
     Eigen::Vector3d y_C = -Eigen::Vector3d::UnitZ() - (-Eigen::Vector3d::UnitZ()).dot(view) * view;
     y_C.normalize();
     Eigen::Isometry3d X_WC_target = Eigen::Isometry3d::Identity();
     X_WC_target.linear() << y_C.cross(view), y_C, view;
-    X_WC_target.translation() = p_WF - 500.0 * view;
+    X_WC_target.translation() = p_W_cam;
     const Eigen::Isometry3d X_WF_target = X_WC_target * HandEye().inverse();
     Eigen::VectorXd seed2(6);
     seed2 << 0.0, 0.3, -0.2, 0.0, -0.5, 0.0;
@@ -111,6 +117,12 @@ TEST(HeightEstimator, ExactPixelGivesTheTrueHeight) {
                 return buf;
               }());
   EXPECT_NEAR((s.X_WC.translation() - p_WF).norm(), 500.0, 1e-3);
+  // Off-centre, where the distortion moves the pixel: without it the pixel would differ.
+  EXPECT_GT((uv - Eigen::Vector2d(159.93, 146.52)).norm(), 80.0);
+  Eigen::Vector2d pinhole_uv;
+  CameraModel pinhole(A320().intrinsics(), CameraDistortion{}, 320, 240, HandEye());
+  ASSERT_TRUE(pinhole.Project(s.X_WC.inverse() * p_WF, &pinhole_uv));
+  EXPECT_GT((uv - pinhole_uv).norm(), 0.3);
   HeightObservation obs;
   ASSERT_EQ(est.EstimateFromJoints(uv, s.q, s.layer, &obs), HeightStatus::kOk);
   EXPECT_NEAR(obs.height, s.true_height, 1e-4);
