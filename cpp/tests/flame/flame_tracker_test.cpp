@@ -273,6 +273,29 @@ TEST(FlameTracker, AcceptsStridedViewsAndRejectsBadFrames) {
   EXPECT_EQ(tracker.stats().invalid_frames, 4u);
 }
 
+TEST(FlameTracker, PathologicalFramesAreBoundedAndSafe) {
+  // A hot checkerboard: 38400 one-pixel components (4-connected), more than the per-frame capacity.
+  cv::Mat board(240, 320, CV_16U, cv::Scalar(5000));
+  for (int r = 0; r < 240; ++r)
+    for (int c = (r & 1); c < 320; c += 2) board.at<std::uint16_t>(r, c) = 60000;
+  FlameTracker tracker(NoRoi());
+  FlameDetection d;
+  EXPECT_EQ(tracker.Detect(board, &d), FlameStatus::kNoComponent);
+  EXPECT_GT(tracker.stats().labels_dropped, 30000u);
+  // The same board with a real arc in one corner region: the arc is found among the dropped specks
+  // only if it is labelled within capacity; put it first (top rows) so it is.
+  FlameScene s;
+  s.u = 60.2;
+  s.v = 12.4;
+  s.sigma_u = 3;
+  s.sigma_v = 3;
+  cv::Mat img = RenderDouble(s);
+  for (int r = 40; r < 240; ++r)
+    for (int c = (r & 1); c < 320; c += 2) img.at<double>(r, c) = 0.9 * (s.background + s.peak);
+  ASSERT_EQ(tracker.Detect(ToFrame(img, CV_16U), &d), FlameStatus::kDetected);
+  EXPECT_LT(std::hypot(d.u - s.u, d.v - s.v), 0.3);
+}
+
 TEST(FlameTracker, OptionsAreValidated) {
   FlameTrackerOptions o;
   o.ratio = 1.0;
