@@ -14,6 +14,9 @@
 // the constructor). OpenCV's labelling (cv::connectedComponents) keeps a small internal
 // equivalence table it allocates per call; it runs only on the small rectangles that hold the
 // hot pixels (bands of hot rows split by empty columns), so its cost follows the hot area.
+// Per-component statistics (area, box, sums for the centroids and the mean, peak) come from one
+// pass of our own over the labels, instead of cv::connectedComponentsWithStats, whose stats and
+// centroid matrices would be reallocated whenever the number of components changes.
 //
 // Once locked, the tracker searches a region of interest around the last detection (its box
 // grown by roi_margin px) and falls back to the full frame when the ROI yields nothing or the
