@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# `make bench`: every benchmark, each printing its figure next to its baseline.
+# `make bench`: every benchmark, each printing its figure next to its baseline (medians, ratios).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=.venv/bin/python
@@ -7,3 +7,9 @@ echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
 echo "== Flame tracking per frame, C++ vs the lab's NumPy+OpenCV-Python method (bench/flame_tracker_bench.py)"
 $PY bench/flame_tracker_bench.py --build build
+echo "== Kinematics (bench/kinematics_bench.cpp)"
+build/kinematics_bench
+echo "== DX200 state packet decode (bench/dx200_state_bench.cpp)"
+build/dx200_state_bench
+echo "== Planner (bench/planner_bench.py)"
+$PY bench/planner_bench.py

@@ -1,80 +1,100 @@
 #include "arcloop/frame_message.h"
 
 #include <cstring>
-#include <string>
 
 #include "arcloop/throw.h"
 
 namespace arcloop {
+
+static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__, "frame messages are little-endian; add byte swaps");
+
 namespace {
-constexpr char kMagic[4] = {'A', 'L', 'F', 'R'};
 template <typename T>
-T Read(const std::uint8_t* p) {
+T Read(const char* p) {
   T v;
-  std::memcpy(&v, p, sizeof v);  // little-endian host (x86-64, aarch64)
+  std::memcpy(&v, p, sizeof(T));
   return v;
 }
 template <typename T>
-void Write(std::string& s, std::size_t off, T v) {
-  std::memcpy(&s[off], &v, sizeof v);
+void Write(char* p, T v) {
+  std::memcpy(p, &v, sizeof(T));
 }
 }  // namespace
 
 const char* ToString(FrameDecodeStatus status) {
   switch (status) {
     case FrameDecodeStatus::kOk: return "ok";
-    case FrameDecodeStatus::kTooShort: return "too_short";
-    case FrameDecodeStatus::kBadMagic: return "bad_magic";
-    case FrameDecodeStatus::kBadVersion: return "bad_version";
-    case FrameDecodeStatus::kBadPixelType: return "bad_pixel_type";
-    case FrameDecodeStatus::kSizeMismatch: return "size_mismatch";
-    case FrameDecodeStatus::kTooLarge: return "too_large";
+    case FrameDecodeStatus::kTooShort: return "shorter than the header";
+    case FrameDecodeStatus::kBadMagic: return "bad magic";
+    case FrameDecodeStatus::kBadVersion: return "unknown version";
+    case FrameDecodeStatus::kBadHeaderSize: return "bad header size";
+    case FrameDecodeStatus::kBadDtype: return "unknown dtype";
+    case FrameDecodeStatus::kSizeMismatch: return "size does not match width x height";
   }
-  return "?";
+  return "unknown";
 }
 
-FrameDecodeStatus DecodeFrameMessage(const std::uint8_t* data, std::size_t size, FrameHeader* header, cv::Mat* pixels,
-                                     int max_width, int max_height) noexcept {
-  if (size < FrameHeader::kBytes) return FrameDecodeStatus::kTooShort;
-  if (std::memcmp(data, kMagic, 4) != 0) return FrameDecodeStatus::kBadMagic;
-  if (Read<std::uint16_t>(data + 4) != FrameHeader::kVersion) return FrameDecodeStatus::kBadVersion;
+FrameDecodeStatus DecodeFrameMessage(std::string_view message, FrameHeader* header, cv::Mat* pixels) {
+  if (message.size() < kFrameHeaderSize) return FrameDecodeStatus::kTooShort;
+  const char* p = message.data();
+  if (std::memcmp(p, kFrameMagic, 4) != 0) return FrameDecodeStatus::kBadMagic;
   FrameHeader h;
-  h.pixel_type = Read<std::uint16_t>(data + 6);
-  if (h.pixel_type != 1 && h.pixel_type != 2) return FrameDecodeStatus::kBadPixelType;
-  h.width = Read<std::uint32_t>(data + 8);
-  h.height = Read<std::uint32_t>(data + 12);
-  if (h.width == 0 || h.height == 0 || h.width > static_cast<std::uint32_t>(max_width) ||
-      h.height > static_cast<std::uint32_t>(max_height))
-    return FrameDecodeStatus::kTooLarge;
-  h.index = Read<std::uint64_t>(data + 16);
-  h.t_ns = Read<std::int64_t>(data + 24);
-  h.job_line = Read<std::int32_t>(data + 32);
-  h.flags = Read<std::uint32_t>(data + 36);
-  const std::size_t bytes = static_cast<std::size_t>(h.width) * h.height * h.pixel_type;
-  if (size != FrameHeader::kBytes + bytes) return FrameDecodeStatus::kSizeMismatch;
+  h.version = Read<std::uint16_t>(p + 4);
+  if (h.version != kFrameVersion) return FrameDecodeStatus::kBadVersion;
+  h.header_size = Read<std::uint16_t>(p + 6);
+  if (h.header_size < kFrameHeaderSize) return FrameDecodeStatus::kBadHeaderSize;
+  h.width = Read<std::uint16_t>(p + 8);
+  h.height = Read<std::uint16_t>(p + 10);
+  h.dtype = Read<std::uint8_t>(p + 12);
+  h.flags = Read<std::uint8_t>(p + 13);
+  h.timestamp_ns = Read<std::int64_t>(p + 16);
+  h.frame_index = Read<std::uint64_t>(p + 24);
+  h.job_line = Read<std::int32_t>(p + 32);
+  h.layer = Read<std::int32_t>(p + 36);
+  int type = 0;
+  std::size_t bytes = 0;
+  if (h.dtype == kFrameDtypeUint16) {
+    type = CV_16UC1;
+    bytes = 2;
+  } else if (h.dtype == kFrameDtypeUint8) {
+    type = CV_8UC1;
+    bytes = 1;
+  } else {
+    return FrameDecodeStatus::kBadDtype;
+  }
+  const std::size_t need = h.header_size + static_cast<std::size_t>(h.width) * h.height * bytes;
+  if (message.size() != need || h.width == 0 || h.height == 0) return FrameDecodeStatus::kSizeMismatch;
   *header = h;
-  *pixels = cv::Mat(static_cast<int>(h.height), static_cast<int>(h.width), h.pixel_type == 1 ? CV_8UC1 : CV_16UC1,
-                    const_cast<std::uint8_t*>(data + FrameHeader::kBytes));
+  // cv::Mat over external data: no allocation, no copy.
+  *pixels = cv::Mat(h.height, h.width, type, const_cast<char*>(p + h.header_size));
   return FrameDecodeStatus::kOk;
 }
 
-std::string EncodeFrameMessage(const cv::Mat& image, const FrameHeader& header) {
-  ARCLOOP_THROW_UNLESS(image.type() == CV_8UC1 || image.type() == CV_16UC1,
-                       "frame message: the image must be CV_8UC1 or CV_16UC1");
-  const int bpp = image.type() == CV_8UC1 ? 1 : 2;
-  const std::size_t row = static_cast<std::size_t>(image.cols) * bpp;
-  std::string s(FrameHeader::kBytes + row * image.rows, '\0');
-  std::memcpy(&s[0], kMagic, 4);
-  Write<std::uint16_t>(s, 4, FrameHeader::kVersion);
-  Write<std::uint16_t>(s, 6, static_cast<std::uint16_t>(bpp));
-  Write<std::uint32_t>(s, 8, static_cast<std::uint32_t>(image.cols));
-  Write<std::uint32_t>(s, 12, static_cast<std::uint32_t>(image.rows));
-  Write<std::uint64_t>(s, 16, header.index);
-  Write<std::int64_t>(s, 24, header.t_ns);
-  Write<std::int32_t>(s, 32, header.job_line);
-  Write<std::uint32_t>(s, 36, header.flags);
-  for (int r = 0; r < image.rows; ++r) std::memcpy(&s[FrameHeader::kBytes + r * row], image.ptr(r), row);
-  return s;
+std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels) {
+  ARCLOOP_THROW_UNLESS(pixels.type() == CV_16UC1 || pixels.type() == CV_8UC1,
+                       "EncodeFrameMessage: pixels must be CV_16UC1 or CV_8UC1, got type ", pixels.type());
+  ARCLOOP_THROW_UNLESS(pixels.cols >= 1 && pixels.cols <= 65535 && pixels.rows >= 1 && pixels.rows <= 65535,
+                       "EncodeFrameMessage: size out of range: ", pixels.cols, "x", pixels.rows);
+  const std::size_t bytes = pixels.elemSize();
+  const std::size_t row = static_cast<std::size_t>(pixels.cols) * bytes;
+  std::string out(kFrameHeaderSize + row * pixels.rows, '\0');
+  char* p = out.data();
+  std::memcpy(p, kFrameMagic, 4);
+  Write<std::uint16_t>(p + 4, kFrameVersion);
+  Write<std::uint16_t>(p + 6, static_cast<std::uint16_t>(kFrameHeaderSize));
+  Write<std::uint16_t>(p + 8, static_cast<std::uint16_t>(pixels.cols));
+  Write<std::uint16_t>(p + 10, static_cast<std::uint16_t>(pixels.rows));
+  Write<std::uint8_t>(p + 12, pixels.type() == CV_16UC1 ? kFrameDtypeUint16 : kFrameDtypeUint8);
+  Write<std::uint8_t>(p + 13, header.flags);
+  Write<std::uint16_t>(p + 14, 0);
+  Write<std::int64_t>(p + 16, header.timestamp_ns);
+  Write<std::uint64_t>(p + 24, header.frame_index);
+  Write<std::int32_t>(p + 32, header.job_line);
+  Write<std::int32_t>(p + 36, header.layer);
+  for (int r = 0; r < pixels.rows; ++r) {
+    std::memcpy(p + kFrameHeaderSize + r * row, pixels.ptr(r), row);
+  }
+  return out;
 }
 
 }  // namespace arcloop

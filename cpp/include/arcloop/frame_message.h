@@ -1,48 +1,55 @@
 #pragma once
-// The camera frame message on arcloop/<cell>/camera/frame: a 40-byte little-endian header
-// and the pixels, row-major, no padding. The one definition of the layout; Python's
-// arcloop.frames packs and unpacks the same bytes (tested against this code).
+// FrameMessage: the camera-frame message on arcloop/<cell>/camera/frame (a fixed 40-byte
+// little-endian header + row-major pixels), the C++ mirror of python/supervisor/arcloop/frames.py.
 //
-//   off size field
-//     0    4  magic "ALFR"
-//     4    2  version (1)
-//     6    2  pixel type: 1 = uint8, 2 = uint16 (raw counts)
-//     8    4  width (px)
-//    12    4  height (px)
-//    16    8  frame index (uint64)
-//    24    8  capture time (int64 ns) in the clock of the joint states it is fused with
-//    32    4  job line when known (int32, -1 unknown); the twin fills it, a camera does not
-//    36    4  flags (uint32): bit 0 = the twin had the arc on (ground truth, not used by the daemon)
+// Layout (offset: field): 0 magic "ALFR"; 4 u16 version (1); 6 u16 header_size (40);
+// 8 u16 width; 10 u16 height; 12 u8 dtype (1 uint16, 2 uint8); 13 u8 flags (bit 0 arc on,
+// bit 1 arc visible); 14 u16 reserved; 16 i64 timestamp_ns; 24 u64 frame_index;
+// 32 i32 job_line (-1 unknown); 36 i32 layer (-1 unknown); 40 pixels.
+// Units: pixels; timestamp in ns of the sender's clock.
+// Decoding is on the frame path: no throw, no allocation (the pixels are a view into the
+// message); a status says what is wrong.
 #include <cstddef>
 #include <cstdint>
+#include <string>
+#include <string_view>
 
 #include <opencv2/core.hpp>
 
 namespace arcloop {
 
+inline constexpr char kFrameMagic[4] = {'A', 'L', 'F', 'R'};
+inline constexpr std::uint16_t kFrameVersion = 1;
+inline constexpr std::size_t kFrameHeaderSize = 40;
+inline constexpr std::uint8_t kFrameDtypeUint16 = 1;
+inline constexpr std::uint8_t kFrameDtypeUint8 = 2;
+inline constexpr std::uint8_t kFrameFlagArcOn = 0x01;
+inline constexpr std::uint8_t kFrameFlagArcVisible = 0x02;
+
 struct FrameHeader {
-  static constexpr std::size_t kBytes = 40;
-  static constexpr std::uint16_t kVersion = 1;
-  std::uint16_t pixel_type{2};  ///< 1 uint8, 2 uint16
-  std::uint32_t width{0};       ///< px
-  std::uint32_t height{0};      ///< px
-  std::uint64_t index{0};
-  std::int64_t t_ns{0};         ///< capture time (ns)
-  std::int32_t job_line{-1};
-  std::uint32_t flags{0};
+  std::uint16_t version = kFrameVersion;
+  std::uint16_t header_size = kFrameHeaderSize;
+  std::uint16_t width = 0;       ///< pixels per row
+  std::uint16_t height = 0;      ///< rows
+  std::uint8_t dtype = kFrameDtypeUint16;
+  std::uint8_t flags = 0;
+  std::int64_t timestamp_ns = 0;  ///< exposure time (ns)
+  std::uint64_t frame_index = 0;  ///< counts every frame taken (gaps = drops)
+  std::int32_t job_line = -1;
+  std::int32_t layer = -1;
 };
 
-enum class FrameDecodeStatus { kOk, kTooShort, kBadMagic, kBadVersion, kBadPixelType, kSizeMismatch, kTooLarge };
+enum class FrameDecodeStatus { kOk, kTooShort, kBadMagic, kBadVersion, kBadHeaderSize, kBadDtype, kSizeMismatch };
+
 const char* ToString(FrameDecodeStatus status);
 
-/// Decodes a message without copying: *pixels wraps the payload's bytes (valid while `data`
-/// is). Real-time safe: no allocation, no throw. Frames larger than max_width x max_height
-/// are refused (kTooLarge).
-FrameDecodeStatus DecodeFrameMessage(const std::uint8_t* data, std::size_t size, FrameHeader* header, cv::Mat* pixels,
-                                     int max_width = 1280, int max_height = 1024) noexcept;
+/// Real time: parses `message`; on kOk fills *header and points *pixels at the message's
+/// pixel bytes (CV_16UC1 or CV_8UC1, height x width; valid while `message` lives).
+/// Little-endian hosts only (checked at compile time in the .cpp).
+FrameDecodeStatus DecodeFrameMessage(std::string_view message, FrameHeader* header, cv::Mat* pixels);
 
-/// Encodes a CV_8UC1 or CV_16UC1 image with its header fields (width, height and pixel type
-/// are taken from the image). Throws InvalidArgument for another image type.
-std::string EncodeFrameMessage(const cv::Mat& image, const FrameHeader& header);
+/// Not real time (allocates): header + pixels of a CV_16UC1 or CV_8UC1 image. The header's
+/// width/height/dtype are taken from the image. Throws InvalidArgument on other types.
+std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels);
 
 }  // namespace arcloop

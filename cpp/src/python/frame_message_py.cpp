@@ -1,5 +1,5 @@
-// arcloop.core.encode_frame_message / decode_frame_message: the C++ frame codec, so tests
-// check arcloop.frames (Python) against the daemon's decoder byte for byte.
+// arcloop.core frame messages: the C++ decoder/encoder of arcloop/frame_message.h, so tests can
+// check that the Python (arcloop.frames) and C++ layouts agree.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
@@ -13,43 +13,61 @@
 namespace py = pybind11;
 
 ARCLOOP_PYBIND(frame_message) {
+  m.attr("FRAME_HEADER_SIZE") = arcloop::kFrameHeaderSize;
   m.def(
       "decode_frame_message",
-      [](py::bytes data) {
-        const std::string s = data;
+      [](py::bytes message) {
+        std::string data = message;
         arcloop::FrameHeader h;
-        cv::Mat img;
-        const auto st = arcloop::DecodeFrameMessage(reinterpret_cast<const std::uint8_t*>(s.data()), s.size(), &h, &img);
-        ARCLOOP_THROW_UNLESS(st == arcloop::FrameDecodeStatus::kOk, "frame message: ", arcloop::ToString(st));
-        py::array out = h.pixel_type == 1 ? py::array(py::dtype::of<std::uint8_t>(), {img.rows, img.cols})
-                                          : py::array(py::dtype::of<std::uint16_t>(), {img.rows, img.cols});
-        std::memcpy(out.mutable_data(), img.data, img.total() * img.elemSize());
-        py::dict meta;
-        meta["index"] = h.index;
-        meta["t_ns"] = h.t_ns;
-        meta["job_line"] = h.job_line;
-        meta["flags"] = h.flags;
-        return py::make_tuple(out, meta);
+        cv::Mat px;
+        const auto status = arcloop::DecodeFrameMessage(data, &h, &px);
+        ARCLOOP_THROW_UNLESS(status == arcloop::FrameDecodeStatus::kOk, "frame message: ", arcloop::ToString(status));
+        py::dict head;
+        head["version"] = h.version;
+        head["header_size"] = h.header_size;
+        head["width"] = h.width;
+        head["height"] = h.height;
+        head["dtype"] = h.dtype;
+        head["flags"] = h.flags;
+        head["timestamp_ns"] = h.timestamp_ns;
+        head["frame_index"] = h.frame_index;
+        head["job_line"] = h.job_line;
+        head["layer"] = h.layer;
+        py::array out;
+        if (h.dtype == arcloop::kFrameDtypeUint16) {
+          py::array_t<std::uint16_t> a({static_cast<py::ssize_t>(h.height), static_cast<py::ssize_t>(h.width)});
+          std::memcpy(a.mutable_data(), px.data, px.total() * px.elemSize());
+          out = a;
+        } else {
+          py::array_t<std::uint8_t> a({static_cast<py::ssize_t>(h.height), static_cast<py::ssize_t>(h.width)});
+          std::memcpy(a.mutable_data(), px.data, px.total() * px.elemSize());
+          out = a;
+        }
+        return py::make_tuple(head, out);
       },
-      py::arg("data"), "Decodes a camera frame message -> (pixels, {index, t_ns, job_line, flags}).");
+      py::arg("message"),
+      "Decodes a camera-frame message with the C++ decoder: (header dict, pixels). ValueError if malformed.");
   m.def(
       "encode_frame_message",
-      [](py::array image, std::uint64_t index, std::int64_t t_ns, std::int32_t job_line, std::uint32_t flags) {
-        ARCLOOP_THROW_UNLESS(image.ndim() == 2, "image must be 2-D");
-        int type;
-        if (image.dtype().is(py::dtype::of<std::uint8_t>())) type = CV_8UC1;
-        else if (image.dtype().is(py::dtype::of<std::uint16_t>())) type = CV_16UC1;
-        else throw arcloop::InvalidArgument("image must be uint8 or uint16");
-        py::array c = py::array::ensure(image, py::array::c_style);
-        cv::Mat img(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), type, const_cast<void*>(c.data()));
+      [](py::array pixels, std::int64_t timestamp_ns, std::uint64_t frame_index, std::int32_t job_line,
+         std::int32_t layer, std::uint8_t flags) {
+        ARCLOOP_THROW_UNLESS(pixels.ndim() == 2, "pixels: expected a 2-D array, got ", pixels.ndim(), " dimensions");
+        const py::dtype dt = pixels.dtype();
+        const bool u16 = dt.kind() == 'u' && dt.itemsize() == 2;
+        const bool u8 = dt.kind() == 'u' && dt.itemsize() == 1;
+        ARCLOOP_THROW_UNLESS(u16 || u8, "pixels: expected uint16 or uint8, got kind ", dt.kind(), " itemsize ",
+                             dt.itemsize());
+        const int type = u16 ? CV_16UC1 : CV_8UC1;
+        py::array c = py::array::ensure(pixels, py::array::c_style);
+        cv::Mat px(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), type, const_cast<void*>(c.data()));
         arcloop::FrameHeader h;
-        h.index = index;
-        h.t_ns = t_ns;
+        h.timestamp_ns = timestamp_ns;
+        h.frame_index = frame_index;
         h.job_line = job_line;
+        h.layer = layer;
         h.flags = flags;
-        const std::string s = arcloop::EncodeFrameMessage(img, h);
-        return py::bytes(s);
+        return py::bytes(arcloop::EncodeFrameMessage(h, px));
       },
-      py::arg("image"), py::arg("index"), py::arg("t_ns"), py::arg("job_line") = -1, py::arg("flags") = 0,
-      "Encodes a camera frame message (the daemon's layout).");
+      py::arg("pixels"), py::arg("timestamp_ns"), py::arg("frame_index"), py::arg("job_line") = -1,
+      py::arg("layer") = -1, py::arg("flags") = 0, "Encodes a camera-frame message with the C++ encoder.");
 }

@@ -298,9 +298,23 @@ def test_ftp_refuses_bad_uploads_like_a_controller(emu):
         assert ftp.nlst() == []
         ftp.storbinary("STOR AAA.JBI", io.BytesIO((FIX / "AAA.JBI").read_bytes()))
         assert ftp.nlst() == ["AAA.JBI"]
+        with pytest.raises(ftplib.error_perm, match="500"):
+            ftp.sendcmd("XYZZY \x01\x02 garbage")
+        with pytest.raises(ftplib.error_perm, match="550"):
+            ftp.sendcmd("MKD NEWDIR")
     finally:
         ftp.quit()
     assert emu.refused_uploads == 3
+    # garbage on the FTP control connection: an error reply, and the server still serves
+    s = socket.create_connection(("127.0.0.1", emu.ports["ftp_port"]), timeout=5)
+    try:
+        s.recv(1024)
+        s.sendall(b"\xff\xfe\x00garbage" * 100 + b"\r\n")
+        assert s.recv(1024)[:1] in (b"5", b"")
+    finally:
+        s.close()
+    with _client(emu) as c:
+        assert c.list_jobs() == ["AAA.JBI"]
 
 
 def test_callbacks_arc_segments_progress_and_hold(tmp_path, layer):
@@ -396,3 +410,87 @@ def test_kinematics_length_agrees_with_the_stand_in_fk(layer):
     sq0, sq1 = np.array([0.0, 0.0]), np.array([0.0, 0.1])
     assert tcp_chord_length(rq, rq, sq0, sq1, coordinated=True) == 0.0
     assert kin(rq, rq, sq0, sq1, coordinated=True) > 0.0
+
+
+def test_cli_rejects_bad_flags_and_a_taken_port():
+    env = {**os.environ, "PYTHONPATH": str(PKG)}
+    r = subprocess.run([sys.executable, "-m", "arcloop", "twin", "dx200", "--state-to", "nowhere"], env=env,
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "HOST:PORT" in r.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen(1)
+        r = subprocess.run([sys.executable, "-m", "arcloop", "twin", "dx200", "--state-to", "none",
+                            "--command-port", str(taken.getsockname()[1])], env=env, capture_output=True, text=True,
+                           timeout=30)
+    assert r.returncode == 1 and "cannot bind" in r.stderr
+
+
+def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path):
+    """End to end with the planner: layer 5 of the 45 degree bent tube, joints from the planner's IK,
+    durations in the emulator = the plan's nominal torch-path chord / V (an independent reference)."""
+    try:
+        from arcloop import planner
+        from arcloop.process import load_process
+    except ImportError:
+        pytest.skip("the planner (branch model) is not merged")
+    from arcloop.inform import layer_job_from_plan
+    from arcloop.paths import REPO
+    plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
+                             load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
+    layer = 5
+    lj = layer_job_from_plan(plan, layer)
+    written = write_layer_job(lj, WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0))
+    pi, si = plan.traversal(layer)
+    chords = np.linalg.norm(np.diff(plan.p_P[layer][pi], axis=0), axis=1)
+    with Dx200Emulator(time_scale=50.0, jobs_dir=tmp_path / "JOB") as emu:
+        segs = []
+        emu.on_segment(segs.append)
+        c = _client(emu)
+        for f, text in written.files.items():
+            c.upload_job(f, text)
+        with c:
+            c.svon(True)
+            _run(c, written.main, timeout_s=60)
+    movl = [s for s in segs if s.kind == "end" and s.op == "MOVL"]
+    assert [s.line for s in movl] == [line for _, line in written.segment_lines]
+    v = np.array([s.speed for s in movl])
+    assert np.allclose(v, np.floor(plan.v_nom[layer][si] * 10 + 0.5) / 10, atol=1e-9)
+    durations = np.array([s.duration_s for s in movl])
+    assert np.allclose(durations, chords / v, rtol=0.02)
+    assert np.allclose(np.array([s.length_mm for s in movl]), chords, atol=0.05)
+
+
+@pytest.mark.parametrize("interpolation", ["tcp", "joint"])
+def test_movl_moves_the_torch_on_a_straight_line(tmp_path, interpolation):
+    """R1-S1-SAMPLE's MOVL C00002 is a long move (J2 about 8 deg): with TCP interpolation every sample
+    lies on the chord between the end poses (URDF FK); joint interpolation leaves it by millimetres."""
+    from arcloop.twin.dx200_emulator import TcpLinearPath
+    tcp = TcpLinearPath.from_core()
+    if tcp is None:
+        pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
+    from arcloop import core
+    job = parse_job((FIX / "R1-S1-SAMPLE.JBI").read_text())
+    movl = next(i for i in job.instructions if i.op == "MOVL")
+    with Dx200Emulator(time_scale=400.0, jobs_dir=tmp_path / "JOB", interpolation=interpolation) as emu:
+        prog = []
+        emu.on_progress(lambda p: prog.append(p) if p.line == movl.index else None)
+        c = _client(emu)
+        c.upload_job(FIX / "R1-S1-SAMPLE.JBI")
+        with c:
+            c.svon(True)
+            _run(c, job.name, timeout_s=30)
+    model = tcp._model
+    fk = lambda q: np.asarray(core.forward_kinematics(model, "ma2010", q))[:3, 3]  # noqa: E731
+    p0 = fk(dx.pulses_to_rad(np.array(job.position("C00001").values), "MA2010"))
+    p1 = fk(dx.pulses_to_rad(np.array(job.position("C00002").values), "MA2010"))
+    mid = [p for p in prog if 0.05 < p.fraction < 0.95]
+    assert len(mid) >= 5
+    u = (p1 - p0) / np.linalg.norm(p1 - p0)
+    dev = [np.linalg.norm((fk(p.robot_q) - p0) - np.dot(fk(p.robot_q) - p0, u) * u) for p in mid]
+    along = [np.dot(fk(p.robot_q) - p0, u) / np.linalg.norm(p1 - p0) for p in mid]
+    if interpolation == "tcp":
+        assert max(dev) < 0.01 and emu.tcp_path.ik_failures == 0
+        assert np.allclose(along, [p.fraction for p in mid], atol=1e-4)     # constant speed along the line
+    else:
+        assert max(dev) > 1.0

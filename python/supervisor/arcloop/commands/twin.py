@@ -1,18 +1,23 @@
-"""``arcloop twin``: the digital twin's parts. ``arcloop twin dx200`` runs the DX200 controller emulator.
+"""``arcloop twin``: the digital twin's parts.
 
-``arcloop twin dx200 [--host 127.0.0.1] [--ftp-port 0] [--command-port 0] [--state-to HOST:PORT]
-[--time-scale 1] [--jobs-dir DIR]``: serves FTP (jobs into JOB), the port-80 command protocol and the
-UDP state stream; a port of 0 picks a free one. Once ready it prints one JSON line on stdout:
-``{"ready": true, "host": ..., "ftp_port": ..., "command_port": ..., "state_to": "HOST:PORT" | null,
-"jobs_dir": ..., "time_scale": ..., "pid": ...}``; it runs until SIGINT / SIGTERM and then stops cleanly.
+- ``arcloop twin dx200 [--host 127.0.0.1] [--ftp-port 0] [--command-port 0] [--state-to HOST:PORT]
+  [--time-scale 1] [--jobs-dir DIR]``: the DX200 controller emulator. Serves FTP (jobs into JOB), the
+  port-80 command protocol and the UDP state stream; a port of 0 picks a free one. Once ready it prints
+  one JSON line on stdout: ``{"ready": true, "host": ..., "ftp_port": ..., "command_port": ...,
+  "state_to": "HOST:PORT" | null, "jobs_dir": ..., "time_scale": ..., "pid": ...}``; it runs until
+  SIGINT / SIGTERM and then stops cleanly.
+- ``arcloop twin calibrate``: fits the twin's deposition plant to the real builds, writes
+  ``config/twin/plant.yaml`` (atomically) and prints the fit quality against the real runs and a
+  cross-validation (fit on two builds, predict the third's per-layer RMS error).
 """
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="twin_command", metavar="{dx200}", required=True)
+    sub = p.add_subparsers(dest="twin_command", metavar="{dx200,calibrate}", required=True)
     d = sub.add_parser("dx200", help="run the DX200 controller emulator (FTP, port-80 commands, UDP state)")
     d.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
     d.add_argument("--ftp-port", type=int, default=0, help="FTP port (0: a free one)")
@@ -21,9 +26,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where the UDP state stream goes (default 127.0.0.1:11000; 'none' for no stream)")
     d.add_argument("--time-scale", type=float, default=1.0, help="controller seconds per wall second (default 1)")
     d.add_argument("--jobs-dir", default=None, help="the controller's JOB directory (default: a temporary one)")
+    c = sub.add_parser("calibrate", help="fit config/twin/plant.yaml to the real builds")
+    c.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: ../shared/data/rpi_bent_tube)")
+    c.add_argument("--out", default=None, help="plant parameters to write (default: config/twin/plant.yaml)")
+    c.add_argument("--window", type=int, default=15, help="layers per windowed replay (default: 15)")
+    c.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
+    c.add_argument("--no-cross-validation", action="store_true", help="skip the leave-one-build-out check")
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.twin_command == "calibrate":
+        return _run_calibrate(args)
+    return _run_dx200(args)
+
+
+def _run_dx200(args: argparse.Namespace) -> int:
     import json
     import os
     import signal
@@ -62,4 +79,40 @@ def run(args: argparse.Namespace) -> int:
             pass
     finally:
         emu.stop()
+    return 0
+
+
+def _default_data() -> Path:
+    from ..paths import REPO
+
+    for p in (REPO.parent / "shared" / "data" / "rpi_bent_tube", REPO / "../shared/data/rpi_bent_tube"):
+        if p.is_dir():
+            return p.resolve()
+    return REPO / "python" / "supervisor" / "tests" / "fixtures" / "rpi_bent_tube"
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from .. import schema
+    from ..paths import CONFIG_DIR
+    from ..twin.calibrate import calibrate
+    from ..twin.plant import write_atomic
+
+    data = Path(args.data) if args.data else _default_data()
+    if not data.is_dir():
+        print(f"arcloop twin calibrate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)")
+        return 2
+    try:
+        params, _ = calibrate(data, window=args.window, cross_validate=not args.no_cross_validation,
+                              max_nfev=args.max_evals)
+    except ValueError as e:
+        print(f"arcloop twin calibrate: error: {e}")
+        return 2
+    out = Path(args.out) if args.out else CONFIG_DIR / "twin" / "plant.yaml"
+    header = ("# The twin's deposition plant, fitted by `arcloop twin calibrate` on the real bent-tube builds\n"
+              f"# ({data.name}: open_loop_hot_model, closed_loop_cold_model, closed_loop_hot_model,\n"
+              "# cold_calibration). Keys: see arcloop/twin/plant.py PlantParams. Regenerate, do not edit.\n")
+    write_atomic(out, (header + yaml.safe_dump(schema.to_dict(params), sort_keys=False)).encode())
+    print(f"wrote {out}")
     return 0
