@@ -5,6 +5,7 @@
 #include <pybind11/stl.h>
 
 #include <cstring>
+#include <limits>
 #include <string>
 
 #include "arcloop/camera_model.h"
@@ -168,6 +169,19 @@ ARCLOOP_PYBIND(flame) {
             return py::cast(uv);
           },
           py::arg("p_CP_C"), "Pixel (u, v) of a point in the camera frame (mm), None behind the camera.")
+      .def(
+          "project_points",
+          [](const CameraModel& c, const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>& p_C) {
+            Eigen::Matrix<double, Eigen::Dynamic, 2, Eigen::RowMajor> uv(p_C.rows(), 2);
+            for (Eigen::Index i = 0; i < p_C.rows(); ++i) {
+              Eigen::Vector2d q;
+              if (c.Project(p_C.row(i).transpose(), &q)) uv.row(i) = q.transpose();
+              else uv.row(i).setConstant(std::numeric_limits<double>::quiet_NaN());
+            }
+            return uv;
+          },
+          py::arg("p_C"), "Pixels (N x 2) of points (N x 3, camera frame, mm); NaN rows for points behind the camera. "
+          "For renderers.")
       .def(
           "project_world",
           [](const CameraModel& c, const Eigen::Matrix4d& X_WC, const Eigen::Vector3d& p_WP) -> py::object {

@@ -148,6 +148,8 @@ def test_camera_model_against_cv2():
         assert uv == pytest.approx(r, abs=1e-6)
         ray = cam.pixel_to_ray(*uv)
         assert np.allclose(ray, p / np.linalg.norm(p), atol=1e-9)
+    many = cam.project_points(np.vstack([pts, [[0.0, 0.0, -5.0]]]))
+    assert many.shape == (4, 2) and np.allclose(many[:3], ref[:, 0, :], atol=1e-6) and np.isnan(many[3]).all()
     assert cam.pixel_to_ray(0.0, 0.0) is None  # beyond the calibration's fold
     assert cam.project(np.array([0.0, 0.0, -1.0])) is None
     # Height geometry from poses: camera looking along +x at a vertical torch axis 500 mm away.

@@ -79,7 +79,7 @@ def test_flame_tracker_binding_if_present():
     proj = pinhole_projector()
     for k in range(20):
         s = scene_at(rng, k)
-        det = tracker.track(r.render(s).pixels)
+        det = tracker.detect(r.render(s).pixels)
         uv = proj(s.p_C_arc[None, :])[0]
         u, v = (det["u"], det["v"]) if isinstance(det, dict) else (det.u, det.v)
         assert np.hypot(u - uv[0], v - uv[1]) < 1.0
