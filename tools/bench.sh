@@ -13,3 +13,5 @@ echo "== DX200 state packet decode (bench/dx200_state_bench.cpp)"
 build/dx200_state_bench
 echo "== Planner (bench/planner_bench.py)"
 $PY bench/planner_bench.py
+echo "== Speed-profile optimizer vs NLopt, SciPy L-BFGS-B, OSQP (bench/speed_optimizer_bench.py)"
+PYTHONPATH=python/supervisor $PY bench/speed_optimizer_bench.py
