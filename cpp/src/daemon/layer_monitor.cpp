@@ -265,7 +265,8 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
                           : -1;
       HeightObservation h;
       const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), frame.t_s, joints_,
-                                                           LayerFlattening{}, &h, options_.max_joint_gap_s);
+                                                           LayerFlattening{}, &h, options_.max_joint_gap_s,
+                                                           options_.max_joint_hold_s);
       if (hs == HeightStatus::kNoJointState) no_joints_.fetch_add(1, std::memory_order_relaxed);
       if (hs == HeightStatus::kOk || hs == HeightStatus::kPoorQuality) {
         obs.height = layer->flattening.Height(h.p_PF_P) - layer->height_offset;

@@ -60,6 +60,7 @@ struct LayerMonitorOptions {
   DropPolicy drop_policy{DropPolicy::kDropNewest};
   FusionClock clock{FusionClock::kHost};
   double max_joint_gap_s{0.1};      ///< largest state-stream gap interpolated across (s)
+  double max_joint_hold_s{0.02};    ///< a frame up to this much newer than the last state uses it (s)
   double finish_grace_s{0.25};      ///< wall time to wait for late frames after the job ends (s)
   int keep_layers{32};              ///< finished layers kept queryable
   int observation_ring{4096};       ///< observations buffered for publication

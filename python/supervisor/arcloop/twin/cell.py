@@ -231,6 +231,8 @@ class TwinCell:
             self._render_heights = self.plant.measure(direction=direction)
             self._line_to_segment = {line: int(si[k]) for k, line in enumerate(lines)}
             self._layer = layer
+        # The camera robot looks at this layer (a real cell moves it with its own job between layers).
+        self.emu.robot2_q = self.camera_q[layer].copy()
         log.debug("layer %d: deposited at %.1f..%.1f mm/s", layer, min(speeds), max(speeds))
 
     # ---- the camera -------------------------------------------------------------------------------

@@ -133,6 +133,11 @@ class Renderer:
         self.index = 0
         self._u = np.arange(c.width, dtype=np.float32)[None, :]
         self._v = np.arange(c.height, dtype=np.float32)[:, None]
+        # Sensor noise: a bank of pre-drawn background frames, one picked per frame (drawing 77k
+        # normals per frame was most of the render time; the repeat is invisible to the tracker).
+        self._backgrounds = [
+            (c.background_counts + self.rng.normal(0.0, c.background_noise, (c.height, c.width))).astype(np.float32)
+            for _ in range(32)]
 
     def _blob(self, img: np.ndarray, u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0,
               r0: float = 1.0, reach: float = 4.0) -> None:
@@ -155,8 +160,7 @@ class Renderer:
         idx = self.index
         self.index += 1
         rng = self.rng
-        img = np.full((c.height, c.width), c.background_counts, dtype=np.float32)
-        img += rng.normal(0.0, c.background_noise, img.shape).astype(np.float32)
+        img = self._backgrounds[int(rng.integers(len(self._backgrounds)))].copy()
         arc_uv = None
         uv = self.project(np.asarray(scene.p_C_arc, float).reshape(1, 3))[0]
         # part glow: a broad, faint warm region around the work (scales with hotness)
