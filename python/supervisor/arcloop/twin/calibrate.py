@@ -271,8 +271,44 @@ def bead_random_walk(runs: list[RealRun], first_layer: int = 5, last_layer: int 
     ws = np.arange(1, 9)
     var = [np.nanmean((r[w:] - r[:-w]) ** 2) for w in ws]
     (slope, _), cov = np.polyfit(ws, var, 1, cov=True)
-    # the slope is not distinguishable from 0 on the real data: use its one-sigma upper bound
+    # on the real data the slope is not distinguishable from 0: return its one-sigma upper bound
     return float(np.sqrt(max(slope, 0.0) + np.sqrt(cov[0, 0])))
+
+
+def closed_loop_spread(err: np.ndarray, first_layer: int = 30) -> float:
+    """Mean within-layer std of the height error, seam segments left out."""
+    return float(np.nanmean(np.nanstd(err[first_layer:, 2:-2], axis=1)))
+
+
+def tune_noise_by_simulation(params: PlantParams, runs: list[RealRun], bead_max_mm: float, dh_mean: float,
+                             out=print) -> tuple[PlantParams, dict]:
+    """Scales the measurement noise and picks the bead noise so the simulated closed-loop builds
+    have the real builds' within-layer spread (the estimators above assume an open loop; in closed
+    loop the controller feeds the noise back into the part)."""
+    from ..experiments import run_case
+
+    real = {r.short: closed_loop_spread(r.error) for r in runs if r.short in ("CC", "CH")}
+    if not real:
+        return params, {}
+    m0 = params.measurement
+    best = None
+    for bead_mm in np.linspace(0.0, bead_max_mm, 4):
+        for scale in (0.4, 0.55, 0.7, 0.85, 1.0):
+            m = dataclasses.replace(m0, layer_sigma_mm=m0.layer_sigma_mm * scale,
+                                    smooth_sigma_mm=m0.smooth_sigma_mm * scale, white_sigma_mm=m0.white_sigma_mm * scale)
+            p = dataclasses.replace(params, measurement=m, bead_noise_log_sigma=float(bead_mm / dh_mean),
+                                    samples_per_segment=4)
+            sim = {c: closed_loop_spread(run_case(c, layers=105, params=p, seed=1).measured_error_mm) for c in real}
+            cost = sum((sim[c] - real[c]) ** 2 for c in real)
+            if best is None or cost < best[0]:
+                best = (cost, bead_mm, scale, sim)
+    _, bead_mm, scale, sim = best
+    m = dataclasses.replace(m0, layer_sigma_mm=m0.layer_sigma_mm * scale, smooth_sigma_mm=m0.smooth_sigma_mm * scale,
+                            white_sigma_mm=m0.white_sigma_mm * scale)
+    out(f"noise by simulation: measurement noise x{scale:.2f}, bead noise {bead_mm:.3f} mm; closed-loop spread "
+        + ", ".join(f"{c} twin {sim[c]:.3f} real {real[c]:.3f} mm" for c in real))
+    return (dataclasses.replace(params, measurement=m, bead_noise_log_sigma=float(bead_mm / dh_mean)),
+            {"measurement_scale": scale, "bead_mm": float(bead_mm), "spread_twin": sim, "spread_real": real})
 
 
 def per_layer_rmse(err: np.ndarray) -> np.ndarray:
@@ -316,6 +352,8 @@ def calibrate(data_dir: str | Path, base: PlantParams | None = None, window: int
         out(f"  {r.short}: hotness w after layer 5 {w[4]:.2f}, 20 {w[19]:.2f}, {r.layers} {w[-1]:.2f} "
             "(0 = cold model, 1 = hot model)")
     report["fit"] = info
+    params, report["noise_by_simulation"] = tune_noise_by_simulation(params, runs, bead_mm, float(np.mean(dh_nom)),
+                                                                     out)
     report["quality"] = fit_quality(params, runs, dh_nom, window, out)
     if cross_validate:
         report["cross_validation"] = cross_validation(runs, dh_nom, base, window, max_nfev, out)
@@ -363,6 +401,9 @@ def cross_validation(runs: list[RealRun], dh_nom: np.ndarray, base: PlantParams,
     for held in runs:
         train = [r for r in runs if r is not held]
         p, info = fit_plant(train, dh_nom, base, window=window, max_nfev=max_nfev)
+        # the bead bound comes from the open-loop build; without it in the training set, a prior of 0.2 mm
+        bead_max = bead_random_walk(train) if any(r.short == "OH" for r in train) else 0.2
+        p, _ = tune_noise_by_simulation(p, train, bead_max, float(np.mean(dh_nom)), out=lambda *_: None)
         real = per_layer_rmse(held.error)
         free = per_layer_rmse(replay(p, held, dh_nom, window=None))
         m = p.measurement
