@@ -17,8 +17,12 @@ from . import __version__
 COMMANDS: list[tuple[str, str, str]] = [
     ("status", "arcloop.commands.status", "query a running daemon's status"),
     ("config", "arcloop.commands.config_cmd", "check a config file or print the config schema"),
+    ("report", "arcloop.commands.report", "write report.json and plots for a build folder"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
-    ("twin", "arcloop.commands.twin", "the digital twin: fit its plant to the real builds"),
+    ("jbi", "arcloop.commands.jbi", "check INFORM .JBI jobs, or write a planned layer as a job"),
+    ("twin", "arcloop.commands.twin", "the digital twin: dx200 (controller emulator), calibrate (plant fit)"),
+    ("fit", "arcloop.commands.fit", "fit the speed -> bead height model to calibration pairs"),
+    ("plan", "arcloop.commands.plan", "plan every layer of a part: heights, speeds, torch poses, joints"),
     ("experiment", "arcloop.commands.experiment", "run an experiment against the twin (paper-cases)"),
 ]
 

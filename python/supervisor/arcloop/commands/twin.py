@@ -1,12 +1,85 @@
-"""``arcloop twin calibrate``: fit the twin's deposition plant to the real builds.
+"""``arcloop twin``: the digital twin's parts.
 
-Writes ``config/twin/plant.yaml`` (atomically) and prints the fit quality against the real
-runs and a cross-validation (fit on two builds, predict the third's per-layer RMS error).
+- ``arcloop twin dx200 [--host 127.0.0.1] [--ftp-port 0] [--command-port 0] [--state-to HOST:PORT]
+  [--time-scale 1] [--jobs-dir DIR]``: the DX200 controller emulator. Serves FTP (jobs into JOB), the
+  port-80 command protocol and the UDP state stream; a port of 0 picks a free one. Once ready it prints
+  one JSON line on stdout: ``{"ready": true, "host": ..., "ftp_port": ..., "command_port": ...,
+  "state_to": "HOST:PORT" | null, "jobs_dir": ..., "time_scale": ..., "pid": ...}``; it runs until
+  SIGINT / SIGTERM and then stops cleanly.
+- ``arcloop twin calibrate``: fits the twin's deposition plant to the real builds, writes
+  ``config/twin/plant.yaml`` (atomically) and prints the fit quality against the real runs and a
+  cross-validation (fit on two builds, predict the third's per-layer RMS error).
 """
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="twin_command", metavar="{dx200,calibrate}", required=True)
+    d = sub.add_parser("dx200", help="run the DX200 controller emulator (FTP, port-80 commands, UDP state)")
+    d.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    d.add_argument("--ftp-port", type=int, default=0, help="FTP port (0: a free one)")
+    d.add_argument("--command-port", type=int, default=0, help="remote command port, 80 on a real DX200 (0: free)")
+    d.add_argument("--state-to", default="127.0.0.1:11000", metavar="HOST:PORT",
+                   help="where the UDP state stream goes (default 127.0.0.1:11000; 'none' for no stream)")
+    d.add_argument("--time-scale", type=float, default=1.0, help="controller seconds per wall second (default 1)")
+    d.add_argument("--jobs-dir", default=None, help="the controller's JOB directory (default: a temporary one)")
+    c = sub.add_parser("calibrate", help="fit config/twin/plant.yaml to the real builds")
+    c.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: ../shared/data/rpi_bent_tube)")
+    c.add_argument("--out", default=None, help="plant parameters to write (default: config/twin/plant.yaml)")
+    c.add_argument("--window", type=int, default=15, help="layers per windowed replay (default: 15)")
+    c.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
+    c.add_argument("--no-cross-validation", action="store_true", help="skip the leave-one-build-out check")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.twin_command == "calibrate":
+        return _run_calibrate(args)
+    return _run_dx200(args)
+
+
+def _run_dx200(args: argparse.Namespace) -> int:
+    import json
+    import os
+    import signal
+    import sys
+    import threading
+
+    from ..twin.dx200_emulator import Dx200Emulator, parse_host_port
+
+    state_to = None
+    if args.state_to and args.state_to.lower() != "none":
+        try:
+            state_to = parse_host_port(args.state_to)
+        except ValueError as e:
+            print(f"arcloop twin dx200: error: --state-to: {e}", file=sys.stderr)
+            return 2
+    if not args.time_scale > 0:
+        print(f"arcloop twin dx200: error: --time-scale must be > 0, got {args.time_scale}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    emu = Dx200Emulator(host=args.host, ftp_port=args.ftp_port, command_port=args.command_port, state_to=state_to,
+                        time_scale=args.time_scale, jobs_dir=args.jobs_dir)
+    try:
+        ports = emu.start()
+    except OSError as e:
+        print(f"arcloop twin dx200: error: cannot bind: {e}", file=sys.stderr)
+        emu.stop()
+        return 1
+    try:
+        print(json.dumps({"ready": True, "host": args.host, **ports,
+                          "state_to": f"{state_to[0]}:{state_to[1]}" if state_to else None,
+                          "jobs_dir": str(emu.jobs_dir), "time_scale": emu.time_scale, "pid": os.getpid()}),
+              flush=True)
+        while not done.wait(0.5):
+            pass
+    finally:
+        emu.stop()
+    return 0
 
 
 def _default_data() -> Path:
@@ -18,16 +91,7 @@ def _default_data() -> Path:
     return REPO / "python" / "supervisor" / "tests" / "fixtures" / "rpi_bent_tube"
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("action", choices=["calibrate"], help="calibrate: fit config/twin/plant.yaml to the real builds")
-    p.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: ../shared/data/rpi_bent_tube)")
-    p.add_argument("--out", default=None, help="plant parameters to write (default: config/twin/plant.yaml)")
-    p.add_argument("--window", type=int, default=15, help="layers per windowed replay (default: 15)")
-    p.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
-    p.add_argument("--no-cross-validation", action="store_true", help="skip the leave-one-build-out check")
-
-
-def run(args: argparse.Namespace) -> int:
+def _run_calibrate(args: argparse.Namespace) -> int:
     import yaml
 
     from .. import schema

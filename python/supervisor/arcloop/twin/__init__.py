@@ -1,1 +1,2 @@
-"""The digital twin: DX200 emulator, deposition plant, IR camera renderer."""
+"""The digital twin: the DX200 controller emulator (:mod:`.dx200_emulator`), the deposition plant
+(:mod:`.plant`), the IR camera renderer (:mod:`.renderer`) and the twin cell that runs them together."""
