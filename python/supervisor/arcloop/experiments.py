@@ -6,9 +6,12 @@ layer's speeds solved from the previous layer's measured heights with the cold /
 ``||dh_d - f(v)||^2 + beta ||D v||^2`` within ``[v_min, v_max]``, nominal speeds as the
 initial guess, falling back to them when the solver fails).
 
-The nominal plan and the speed solver are small functions (:func:`nominal_tube_plan`,
-:func:`solve_speeds`) so the project's planner and optimizer can replace the stand-ins here;
-until ``arcloop build --cell twin`` exists this loop drives the plant directly (no daemon).
+The nominal plan comes from the project's planner (``arcloop.planner`` on
+``config/parts/bent_tube_45_lab_seam.yaml``: the demo tube with the seam where the lab had it,
+:func:`planned_tube`) and the speeds from the project's
+optimizer (``arcloop.core.solve_speed_profile``, :func:`solve_speeds`); the closed-form
+geometry (:func:`nominal_tube_plan`) and SciPy's L-BFGS-B remain as the fallbacks/references.
+Until ``arcloop build --cell twin`` exists this loop drives the plant directly (no daemon).
 """
 from __future__ import annotations
 
@@ -46,7 +49,11 @@ class TubePlan:
     def desired(self, layer: int) -> np.ndarray:
         return layer * self.dh_nom
 
+    directions: np.ndarray | None = None   # per layer (1-based layer i at [i-1]); default alternating, +1 first
+
     def direction(self, layer: int) -> int:
+        if self.directions is not None:
+            return int(self.directions[layer - 1])
         return 1 if layer % 2 == 1 else -1
 
 
@@ -68,17 +75,47 @@ def nominal_tube_plan(layers: int = 105, diameter_mm: float = 50.0, dh_max: floa
     return TubePlan(dh, np.full(segments, chord), layers, theta)
 
 
-def solve_speeds(dh_target: np.ndarray, model: PowerLaw, v_min: float, v_max: float, beta: float,
-                 v0: np.ndarray) -> tuple[np.ndarray, bool]:
-    """Speed profile for the targets; stand-in (SciPy L-BFGS-B, what the lab used).
+def planned_tube(layers: int | None = None, part_file: str | None = None) -> TubePlan:
+    """The tube from the project's planner (no kinematics needed here), angled layers only."""
+    from .paths import CONFIG_DIR
+    from .planner import load_part, plan_part
+    from .process import load_process
 
-    Returns (speeds, ok). Replaced by ``arcloop.core.solve_speed_profile`` when available.
-    """
+    part = load_part(part_file or CONFIG_DIR / "parts" / "bent_tube_45_lab_seam.yaml")
+    process = load_process(CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml")
+    plan = plan_part(part, process, kinematics=False)
+    angled = ~plan.is_base
+    dh = plan.dh_nom[angled]
+    if np.ptp(dh, axis=0).max() > 1e-9:
+        raise ValueError("planned_tube: the layers' nominal increments differ; not a constant-angle tube")
+    n_layers = int(angled.sum()) if layers is None else min(int(layers), int(angled.sum()))
+    pts = plan.path_xy
+    chord = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
+    tp = TubePlan(dh[0].copy(), chord, n_layers, float(plan.layer_angle_rad))
+    tp.directions = np.asarray(plan.directions[angled][:n_layers], int)
+    return tp
+
+
+def default_plan(layers: int) -> TubePlan:
+    """The planner's tube when it is available, else the closed-form stand-in."""
     try:
-        from . import core  # type: ignore[attr-defined]
-        solver = getattr(core, "solve_speed_profile", None)
+        return planned_tube(layers)
     except ImportError:
-        solver = None
+        log.info("arcloop.planner not available: closed-form tube geometry")
+        return nominal_tube_plan(layers)
+
+
+def solve_speeds(dh_target: np.ndarray, model: PowerLaw, v_min: float, v_max: float, beta: float,
+                 v0: np.ndarray, reference: bool = False) -> tuple[np.ndarray, bool]:
+    """Speed profile for the targets: ``arcloop.core.solve_speed_profile`` (the project's optimizer)
+    when built, else SciPy's L-BFGS-B (what the lab used). Returns (speeds, ok)."""
+    solver = None
+    if not reference:
+        try:
+            from . import core  # type: ignore[attr-defined]
+            solver = getattr(core, "solve_speed_profile", None)
+        except ImportError:
+            solver = None
     if solver is not None:
         return _solve_core(solver, dh_target, model, v_min, v_max, beta, v0)
     from scipy.optimize import minimize
@@ -101,18 +138,13 @@ def solve_speeds(dh_target: np.ndarray, model: PowerLaw, v_min: float, v_max: fl
     return (np.clip(res.x, v_min, v_max) if ok else x0), ok
 
 
-def _solve_core(solver, dh_target, model, v_min, v_max, beta, v0):  # pragma: no cover - depends on `opt`
-    res = solver(np.asarray(dh_target, float), model.a, model.b, v_min, v_max, beta, v0=np.asarray(v0, float))
-    if isinstance(res, tuple):
-        v, info = res[0], (res[1] if len(res) > 1 else None)
-    elif isinstance(res, dict):
-        v, info = res.get("v", res.get("speeds")), res
-    else:
-        v, info = getattr(res, "v", getattr(res, "speeds", res)), res
-    v = np.asarray(v, dtype=float)
-    status = info.get("status") if isinstance(info, dict) else getattr(info, "status", None)
-    ok = np.all(np.isfinite(v)) and (status is None or "solved" in str(status).lower() or status == 0)
-    return (v if ok else np.clip(v0, v_min, v_max)), bool(ok)
+def _solve_core(solver, dh_target, model, v_min, v_max, beta, v0):
+    res = solver(np.asarray(dh_target, float), model.a, model.b, v_min, v_max, beta,
+                 v0=np.clip(np.asarray(v0, float), v_min, v_max))
+    v = np.asarray(res.v, dtype=float)
+    # the lab fell back to the nominal speeds when the optimiser failed; "solved_inaccurate" is kept
+    ok = bool(np.all(np.isfinite(v)) and str(res.status).startswith("solved"))
+    return (v if ok else np.clip(v0, v_min, v_max)), ok
 
 
 @dataclass
@@ -146,7 +178,8 @@ def run_case(case: str, layers: int = 105, params: PlantParams | None = None, se
         raise ValueError(f"case: expected one of {CASES}, got {case!r}")
     params = params or default_plant_params()
     s = settings or CaseSettings()
-    plan = plan or nominal_tube_plan(layers)
+    plan = plan or default_plan(layers)
+    layers = min(layers, plan.layers)
     model = COLD if case[1] == "C" else HOT
     closed = case[0] == "C"
     v_nom = model.speed(plan.dh_nom)

@@ -69,20 +69,62 @@ def test_tracker_centroid_lands_on_the_projected_arc():
     assert np.median(errs) < 0.35 and errs.max() < 1.0, errs
 
 
-def test_flame_tracker_binding_if_present():
+def _look_at_torch(view, core, p_T: np.ndarray, distance: float = 500.0, down_deg: float = 15.0):
+    """Camera-robot joints that put the camera `distance` mm from p_T, looking at it `down_deg` down."""
+    base = view.cell.X_WB("ma1440")[:3, 3]
+    toward = base - p_T
+    toward[2] = 0.0
+    toward /= np.linalg.norm(toward)
+    d = np.radians(down_deg)
+    p_C = p_T + distance * (np.cos(d) * toward + np.array([0.0, 0.0, np.sin(d)]))
+    z = (p_T - p_C) / np.linalg.norm(p_T - p_C)
+    x = np.cross(z, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    X_WC = np.eye(4)
+    X_WC[:3, :3] = np.c_[x, y, z]
+    X_WC[:3, 3] = p_C
+    X_WF = X_WC @ np.linalg.inv(view.X_FC)
+    q, info = core.inverse_kinematics(view.cell, "ma1440", X_WF, np.array([0.0, 0.3, 0.0, 0.0, -0.5, 0.0]),
+                                      frame="flange")
+    return np.asarray(q), info
+
+
+def test_frames_from_joint_states_track_where_the_kinematics_put_the_arc():
+    """Joint states -> kinematics -> camera model -> rendered frame -> the project's FlameTracker:
+    the centroid lands on the projection of the torch TCP (the daemon's geometry)."""
     core = pytest.importorskip("arcloop.core")
-    if not hasattr(core, "FlameTracker"):
-        pytest.skip("arcloop.core.FlameTracker not bound on this branch yet")
+    if not all(hasattr(core, n) for n in ("FlameTracker", "CameraModel", "CellModel")):
+        pytest.skip("arcloop.core without the flame/kinematics bindings")
+    from arcloop.config import CameraConfig
+    from arcloop.paths import REPO
+    from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
+
+    cell = core.CellModel.from_urdf_file(str(REPO / "urdf" / "cell.urdf"))
+    cam = camera_model_from_cell(CameraConfig())
+    view = CellCameraView(cell, cam)
+    renderer = Renderer(RendererConfig(arc_invisible_probability=0.0, dropout_probability=0.0),
+                        projector=camera_model_projector(cam), seed=4)
     tracker = core.FlameTracker()
-    rng = np.random.default_rng(9)
-    r = Renderer(RendererConfig(arc_invisible_probability=0.0), seed=3)
-    proj = pinhole_projector()
-    for k in range(20):
-        s = scene_at(rng, k)
-        det = tracker.track(r.render(s).pixels)
-        uv = proj(s.p_C_arc[None, :])[0]
-        u, v = (det["u"], det["v"]) if isinstance(det, dict) else (det.u, det.v)
-        assert np.hypot(u - uv[0], v - uv[1]) < 1.0
+    rng = np.random.default_rng(2)
+    q0 = np.array([0.0, 0.35, -0.25, 0.0, -0.9, 0.0])
+    p_T0 = view.arc_point_W(q0)
+    q_cam, info = _look_at_torch(view, core, p_T0)
+    assert info["status"] == "solved", info
+    errs = []
+    for k in range(25):
+        q = q0 + rng.uniform(-0.02, 0.02, 6)          # the torch moves; the camera stays
+        s = view.scene(k * 33_000_000, q, q_cam, True)
+        f = renderer.render(s)
+        det = tracker.detect(f.pixels)
+        assert det is not None
+        uv = cam.project_world(view.X_WC(q_cam), view.arc_point_W(q))     # OpenCV's projection, independent
+        assert uv is not None
+        errs.append(np.hypot(det.u - uv[0], det.v - uv[1]))
+    errs = np.array(errs)
+    assert np.median(errs) < 0.5 and errs.max() < 1.5, errs
+    # 500 mm away, looking 15 degrees down: the arc is near the image centre
+    assert abs(uv[0] - 160) < 40 and abs(uv[1] - 120) < 40
 
 
 def test_arc_off_dropouts_and_spatter():

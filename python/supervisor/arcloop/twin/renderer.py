@@ -76,18 +76,70 @@ def pinhole_projector(fx: float = A320_FX, fy: float = A320_FY, cx: float = A320
     return project
 
 
-def camera_model_projector(camera_model) -> Projector:  # pragma: no cover - needs the flame binding
-    """A projector from the project's CameraModel binding (``Project(p_C) -> (ok, uv)``)."""
+def camera_model_projector(camera_model) -> Projector:
+    """The projection the daemon uses: ``arcloop.core.CameraModel.project`` (pinhole + distortion)."""
 
     def project(p_C: np.ndarray) -> np.ndarray:
         out = []
-        for p in np.atleast_2d(p_C):
-            res = camera_model.Project(np.asarray(p, float))
-            ok, uv = (res if isinstance(res, tuple) else (True, res))
-            out.append(uv if ok else (np.nan, np.nan))
-        return np.asarray(out, dtype=float)
+        for p in np.atleast_2d(np.asarray(p_C, dtype=float)):
+            uv = camera_model.project(p)
+            out.append((np.nan, np.nan) if uv is None else uv)
+        return np.asarray(out, dtype=float).reshape(-1, 2)
 
     return project
+
+
+def camera_model_from_cell(camera_cfg):
+    """``arcloop.core.CameraModel`` of a cell config's ``camera:`` section (the daemon's model)."""
+    from .. import core  # type: ignore[attr-defined]
+
+    c = camera_cfg
+    return core.CameraModel(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, distortion=list(c.distortion), width=c.width,
+                            height=c.height, X_FC=np.asarray(c.hand_eye_matrix(), float))
+
+
+class CellCameraView:
+    """Where the camera sees the arc, from the joint states through the cell's kinematics.
+
+    X_WT(q_robot) (torch TCP) and X_WF(q_camera) (MA1440 flange) from ``arcloop.core.forward_kinematics``
+    (world poses), X_WC = X_WF X_FC (camera),
+    the arc point is the TCP moved ``arc_offset_mm`` along the torch axis (tool z), and a point
+    p_W is seen at p_C = X_CW p_W. Frames: W world (= MA2010 base), F flange, C camera.
+    """
+
+    def __init__(self, cell_model, camera_model, arc_offset_mm: float = 0.0) -> None:
+        from .. import core  # type: ignore[attr-defined]
+
+        self._core = core
+        self.cell = cell_model
+        self.camera = camera_model
+        self.arc_offset_mm = arc_offset_mm
+        self.X_FC = np.asarray(camera_model.X_FC, float)
+
+    def X_WT(self, q_robot: np.ndarray) -> np.ndarray:
+        return self._core.forward_kinematics(self.cell, "ma2010", q_robot, "tool")
+
+    def X_WC(self, q_camera: np.ndarray) -> np.ndarray:
+        return self._core.forward_kinematics(self.cell, "ma1440", q_camera, "flange") @ self.X_FC
+
+    def arc_point_W(self, q_robot: np.ndarray) -> np.ndarray:
+        X = self.X_WT(q_robot)
+        return X[:3, 3] + self.arc_offset_mm * X[:3, 2]
+
+    def scene(self, t_ns: int, q_robot: np.ndarray, q_camera: np.ndarray, arc_on: bool,
+              trail_W: np.ndarray | None = None, hotness: float = 1.0, job_line: int = -1, layer: int = -1) -> Scene:
+        """The scene of one instant; ``trail_W`` (N, 3): the bead just deposited, newest first."""
+        X_CW = np.linalg.inv(self.X_WC(q_camera))
+        p_W = self.arc_point_W(q_robot)
+        p_C = X_CW[:3, :3] @ p_W + X_CW[:3, 3]
+        if trail_W is None or len(trail_W) == 0:
+            trail_C, dist = np.zeros((0, 3)), np.zeros(0)
+        else:
+            tw = np.asarray(trail_W, float)
+            trail_C = tw @ X_CW[:3, :3].T + X_CW[:3, 3]
+            steps = np.linalg.norm(np.diff(np.vstack([p_W, tw]), axis=0), axis=1)
+            dist = np.cumsum(steps)
+        return Scene(int(t_ns), bool(arc_on), p_C, trail_C, dist, hotness, job_line, layer)
 
 
 @dataclass
