@@ -5,3 +5,5 @@ cd "$(dirname "$0")/.."
 PY=.venv/bin/python
 echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
+echo "== Twin renderer and plant (bench/twin_bench.py)"
+$PY bench/twin_bench.py

@@ -15,6 +15,7 @@ Until ``arcloop build --cell twin`` exists this loop drives the plant directly (
 """
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, field
 
@@ -75,15 +76,22 @@ def nominal_tube_plan(layers: int = 105, diameter_mm: float = 50.0, dh_max: floa
     return TubePlan(dh, np.full(segments, chord), layers, theta)
 
 
-def planned_tube(layers: int | None = None, part_file: str | None = None) -> TubePlan:
-    """The tube from the project's planner (no kinematics needed here), angled layers only."""
+@functools.lru_cache(maxsize=4)
+def _plan(part_file: str):
     from .paths import CONFIG_DIR
     from .planner import load_part, plan_part
     from .process import load_process
 
-    part = load_part(part_file or CONFIG_DIR / "parts" / "bent_tube_45_lab_seam.yaml")
+    part = load_part(part_file)
     process = load_process(CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml")
-    plan = plan_part(part, process, kinematics=False)
+    return plan_part(part, process, kinematics=False)
+
+
+def planned_tube(layers: int | None = None, part_file: str | None = None) -> TubePlan:
+    """The tube from the project's planner (no kinematics needed here), angled layers only."""
+    from .paths import CONFIG_DIR
+
+    plan = _plan(str(part_file or CONFIG_DIR / "parts" / "bent_tube_45_lab_seam.yaml"))
     angled = ~plan.is_base
     dh = plan.dh_nom[angled]
     if np.ptp(dh, axis=0).max() > 1e-9:
