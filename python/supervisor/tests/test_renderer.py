@@ -219,3 +219,42 @@ def test_frames_published_over_zenoh_on_loopback():
     finally:
         b.close()
         a.close()
+
+
+def test_twin_camera_renders_at_the_frame_rate_of_controller_time():
+    core = pytest.importorskip("arcloop.core")
+    if not all(hasattr(core, n) for n in ("FlameTracker", "CameraModel", "CellModel")):
+        pytest.skip("arcloop.core without the flame/kinematics bindings")
+    from arcloop.config import CameraConfig
+    from arcloop.paths import REPO
+    from arcloop.twin.cell import TwinCamera
+    from arcloop.twin.dx200_emulator import ProgressSample
+    from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
+
+    cell = core.CellModel.from_urdf_file(str(REPO / "urdf" / "cell.urdf"))
+    cam = camera_model_from_cell(CameraConfig())
+    view = CellCameraView(cell, cam)
+    q0 = np.array([0.0, 0.35, -0.25, 0.0, -0.9, 0.0])
+    q_cam, info = _look_at_torch(view, core, view.arc_point_W(q0))
+    assert info["status"] == "solved"
+    renderer = Renderer(RendererConfig(fps=30.0, arc_invisible_probability=0.0, dropout_probability=0.0),
+                        projector=camera_model_projector(cam), seed=1)
+    camera = TwinCamera(renderer, view, q_cam)
+    tracker = core.FlameTracker()
+    # 250 Hz controller samples for 2 s, the torch sweeping slowly, arc on after 0.5 s
+    t = np.arange(0, 2.0, 0.004)
+    errs = []
+    for ti in t:
+        q = q0 + np.array([0.01 * ti, 0.0, 0.0, 0.0, 0.0, 0.0])
+        before = camera.frames
+        camera.on_progress(ProgressSample(float(ti), "L1", 7 if ti >= 0.5 else 2, 3, 0.5, q, np.zeros(2), ti >= 0.5))
+        if camera.frames > before and ti >= 0.6:
+            f = camera.last_frame
+            assert f.job_line == 7 and f.t_ns == int(round(ti * 1e9))
+            det = tracker.detect(f.pixels)
+            uv = cam.project_world(view.X_WC(q_cam), view.arc_point_W(q))
+            errs.append(np.hypot(det.u - uv[0], det.v - uv[1]))
+    assert camera.frames == pytest.approx(60, abs=1)
+    assert np.median(errs) < 0.5
+    # before the arc struck: no flame in the frames
+    assert camera.last_frame.flags & 1

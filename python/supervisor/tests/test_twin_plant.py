@@ -174,3 +174,30 @@ def test_calibrated_plant_replays_the_real_open_loop_build():
     for r in runs:
         ew = cal.replay(p, r, dh_nom, window=15)
         assert np.sqrt(np.nanmean((ew - r.error)[1:] ** 2)) < 1.0
+
+
+def test_twin_welder_deposits_what_the_controller_drove():
+    """Emulator events of one reverse layer -> the plant gets the driven speeds in path order."""
+    from arcloop.twin.cell import TwinWelder
+    from arcloop.twin.dx200_emulator import ArcEvent, SegmentEvent
+
+    n = 6
+    ref = Plant(quiet(arc_power_w=0.0), n, SEG)
+    plant = Plant(quiet(arc_power_w=0.0), n, SEG)
+    welder = TwinWelder(plant)
+    v_path = np.array([4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
+    welder.on_segment(SegmentEvent("end", 0.0, "L1", 3, 1, "MOVL", 2.0, 10.0, 5.0))   # arc off: ignored
+    welder.on_arc(ArcEvent(0.0, True, "L1", 4, 216))
+    t = 0.0
+    for k in range(n - 1, -1, -1):                     # driven from the last segment back to the first
+        d = SEG / v_path[k]
+        welder.on_segment(SegmentEvent("start", t, "L1", 5 + k, k, "MOVL", d, SEG, float(v_path[k])))
+        welder.on_segment(SegmentEvent("end", t + d, "L1", 5 + k, k, "MOVL", d, SEG, float(v_path[k])))
+        t += d
+    welder.on_arc(ArcEvent(t, False, "L1", 12, None))
+    welder.on_segment(SegmentEvent("end", t, "L1", 13, 9, "MOVL", 1.0, 10.0, 9.0))     # after ARCOF: ignored
+    res = welder.finish_layer(-1)
+    expect = ref.deposit_layer(v_path, -1, noise=True)
+    np.testing.assert_allclose(res.dh_mm, expect.dh_mm)
+    with pytest.raises(ValueError, match="arc-on linear moves"):
+        welder.finish_layer(1)
