@@ -8,7 +8,9 @@
 //   B  a machine's base frame (link `<prefix>_base_link`)
 //   F  a robot's flange (Yaskawa convention: z out of the flange, x down at the zero pose)
 //   T  the torch TCP on the MA2010 flange (z = torch axis, pointing from the torch to the work)
-//   C  the camera optical frame on the MA1440 flange (z = optical axis, x right, y down in the image)
+//   C  the camera optical frame on the MA1440 flange (z = optical axis, x right, y down in the image);
+//      the URDF's X_FC is a hand-eye placeholder: a calibrated one composes as X_WC = X_WF(q) * X_FC
+//      (ForwardKinematics(..., ToolFrame::kFlange) times the camera config's transform)
 //   S  the positioner table TCP (D500B, 50 mm above the turntable joint); the part frame is fixed to S
 // Units: positions in mm, angles and joint values in rad, joint velocities in rad/s; DX200
 // pulses only through JointsToPulses / PulsesToJoints (pulses-per-degree table in kinematics.cpp,
@@ -157,5 +159,13 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
 /// within limits nearest to `q_seed` (turntable angle wrapped by 2*pi towards the seed).
 /// `info.rotation_error_rad` is the angle between R_WS(q) n_S and +z_W.
 IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const Eigen::Vector2d& q_seed);
+
+/// A camera pose X_WC looking at the world point `p_W_target` (mm) from `distance_mm` away,
+/// its optical axis z_C pitched `depression_rad` below the horizontal, seen from the horizontal
+/// direction `azimuth_rad` (angle about +z_W of the line from the target to the camera); the image
+/// x axis is horizontal (y_C points down-ish). For placing the MA1440 camera ("~500 mm from the
+/// torch, looking 15 deg down", DESIGN.md section 3) with InverseKinematics(..., kMA1440, ...).
+Eigen::Isometry3d CameraViewPose(const Eigen::Vector3d& p_W_target, double distance_mm, double depression_rad,
+                                 double azimuth_rad);
 
 }  // namespace arcloop

@@ -227,7 +227,7 @@ def test_twin_camera_renders_at_the_frame_rate_of_controller_time():
         pytest.skip("arcloop.core without the flame/kinematics bindings")
     from arcloop.config import CameraConfig
     from arcloop.paths import REPO
-    from arcloop.twin.cell import TwinCamera
+    from arcloop.twin.event_glue import TwinCamera
     from arcloop.twin.dx200_emulator import ProgressSample
     from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
 

@@ -178,7 +178,7 @@ def test_calibrated_plant_replays_the_real_open_loop_build():
 
 def test_twin_welder_deposits_what_the_controller_drove():
     """Emulator events of one reverse layer -> the plant gets the driven speeds in path order."""
-    from arcloop.twin.cell import TwinWelder
+    from arcloop.twin.event_glue import TwinWelder
     from arcloop.twin.dx200_emulator import ArcEvent, SegmentEvent
 
     n = 6
