@@ -15,3 +15,5 @@ echo "== Planner (bench/planner_bench.py)"
 $PY bench/planner_bench.py
 echo "== Speed-profile optimizer vs NLopt, SciPy L-BFGS-B, OSQP (bench/speed_optimizer_bench.py)"
 PYTHONPATH=python/supervisor $PY bench/speed_optimizer_bench.py
+echo "== Twin renderer and plant (bench/twin_bench.py)"
+$PY bench/twin_bench.py
