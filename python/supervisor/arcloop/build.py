@@ -7,10 +7,8 @@ controller and an already running daemon. Every process started here dies with t
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import logging
-import signal
 import subprocess
 import sys
 import time
@@ -26,7 +24,7 @@ from .build_store import BuildStore
 from .bus import Keys, open_session
 from .config import CellConfig, load_cell_config
 from .daemon_link import DaemonLink
-from .daemon_process import DaemonProcess
+from .daemon_process import DaemonProcess, die_with_parent
 from .netutil import free_tcp_port, free_udp_port
 from .paths import CONFIG_DIR, repo_path
 from .report import atomic_write_bytes, write_report
@@ -36,13 +34,6 @@ log = logging.getLogger("arcloop.build")
 
 MODELS = {"cold": CONFIG_DIR / "process" / "er4043_160ipm_cold.yaml",
           "hot": CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml"}
-
-
-def _die_with_parent() -> None:  # runs in the child before exec
-    try:
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 @dataclass
@@ -179,7 +170,7 @@ class Build:
             cmd += ["--state", str(state_file)]
         self.twin_log = open(run / "twin.log", "a")
         self.twin_proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                          stderr=self.twin_log, text=True, preexec_fn=_die_with_parent)
+                                          stderr=self.twin_log, text=True, preexec_fn=die_with_parent)
         line = self.twin_proc.stdout.readline()
         if not line:
             raise RuntimeError(f"the twin cell did not start (see {run / 'twin.log'})")

@@ -24,6 +24,17 @@ class DaemonError(RuntimeError):
     pass
 
 
+def die_with_parent() -> None:
+    """In a child before exec: SIGTERM when the parent dies (PR_SET_PDEATHSIG), so a killed
+    supervisor never leaves its daemon or twin running."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except OSError:
+        pass
+
+
 def wait_for_token(session: Any, key: str, present: bool, timeout_s: float) -> bool:
     """Waits until liveliness ``key`` is (present=True) or is not (False) alive.
 
@@ -58,7 +69,7 @@ class DaemonProcess:
 
     def __init__(self, config: str | Path, cell: str, session: Any, *, log_level: str = "info",
                  ready_timeout_s: float = 20.0, stderr_path: str | Path | None = None,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None, die_with_parent: bool = True) -> None:
         self.config = Path(config)
         self.keys = Keys(cell)
         self.session = session
@@ -66,6 +77,7 @@ class DaemonProcess:
         self.ready_timeout_s = ready_timeout_s
         self.stderr_path = Path(stderr_path) if stderr_path else None
         self.extra_args = extra_args or []
+        self.die_with_parent = die_with_parent
         self.proc: subprocess.Popen | None = None
         self._stderr_lines: list[str] = []
         self._reader: threading.Thread | None = None
@@ -79,7 +91,8 @@ class DaemonProcess:
                *self.extra_args]
         log.debug("starting %s", " ".join(cmd))
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True)
+                                     stderr=subprocess.PIPE, text=True,
+                                     preexec_fn=die_with_parent if self.die_with_parent else None)
         self._reader = threading.Thread(target=self._read_stderr, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + self.ready_timeout_s

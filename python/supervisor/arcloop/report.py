@@ -166,9 +166,9 @@ def _plots(store: BuildStore, summary: dict[str, Any], out: Path) -> list[str]:
     if radius is not None and radius.size == h_d.shape[1]:
         for k, name in ((int(np.argmin(radius)), "inner"), (int(np.argmax(radius)), "outer")):
             r = radius[k]
-            for hh, style, lab in ((h_d[:, k], "-", "planned"), (h[:, k], "o", "as built")):
+            for hh, style, lab in ((h[:, k], "o", "as built"), (h_d[:, k], "k--", "planned")):
                 phi = hh / r
-                ax.plot(r * np.cos(phi), r * np.sin(phi), style, ms=2, label=f"{name} wall, {lab}")
+                ax.plot(r * np.cos(phi), r * np.sin(phi), style, ms=3, lw=1, label=f"{name} wall, {lab}")
         ax.set_aspect("equal")
         ax.set_xlabel("distance from the rotation axis (mm)")
         ax.set_ylabel("height swept about the axis (mm)")

@@ -16,7 +16,7 @@ import logging
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -130,6 +130,7 @@ class Sequencer:
         t0 = time.monotonic()
         rec = self.store.layer(i)
         pl = self.plan.layer(i)
+        just_welded = False
         if rec.state in ("planned", "job_written", "started"):
             if rec.state == "started" and self.twin is None:
                 raise Paused(f"layer {i} was started but did not finish (the build stopped mid-layer): inspect the "
@@ -149,8 +150,10 @@ class Sequencer:
             state = self.twin.part_state() if self.twin is not None else None
             self.store.mark_welded(i, state)
             rec = self.store.layer(i)
+            just_welded = True
+        resumed_welded = rec.state == "welded" and rec.completed_at is None and not just_welded
         if rec.state == "welded":
-            msg = self.daemon.heights(i, self.s.heights_timeout_s)
+            msg = self.daemon.heights(i, self.s.heights_timeout_s if not resumed_welded else 2.0)
             n = len(pl["h_d"])
             if msg is None:
                 h = np.full(n, np.nan)
@@ -168,7 +171,11 @@ class Sequencer:
                 flag = self.twin.standoff_flag(i)
                 if flag:
                     raise Paused(flag)
-            if missing > self.s.missing_fraction_max * n:
+            if resumed_welded and missing:
+                # The build stopped between the weld and its heights: the layer is on the part and is
+                # not welded again; its heights died with the old daemon.
+                self.store.event("heights_lost", f"{missing} segments without heights after the restart", layer=i)
+            elif missing > self.s.missing_fraction_max * n:
                 why = (f"layer {i}: {missing} of {n} segments have no height (limit "
                        f"{self.s.missing_fraction_max:.0%}): check the camera and the daemon, then resume")
                 raise Paused(why)

@@ -1,47 +1,51 @@
 """``arcloop demo``: what ``make demo`` runs.
 
-Today: the foundation only. It starts the real daemon on loopback, sees its liveliness
-token, queries its status over Zenoh and stops it, and says so. The closed-loop build
-against the twin replaces this once it exists.
+A closed-loop, hot-model build of the 45 degree bent tube (``config/parts/bent_tube_45.yaml``,
+107 layers) against the twin, through the real processes (daemon, twin cell, supervisor over
+Zenoh and the DX200 protocols), then the report; it prints where the files are, the figures,
+and the twin's speed-up over real time.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import tempfile
+import shutil
+import time
 from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument("--out", default="out/demo", help="output folder (replaced if it holds an earlier demo)")
+    p.add_argument("--mode", default="closed", choices=["open", "closed"])
+    p.add_argument("--layers", type=int, default=None, help="a shortened part: only the first N layers")
+    p.add_argument("--time-scale", type=float, default=100.0,
+                   help="upper bound of the twin's speed-up (the camera sets the actual pace)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bus import Keys, get_json, open_session
-    from ..config import load_cell_config
-    from ..daemon_process import DaemonProcess
-    from ..netutil import free_tcp_port
-    from .. import schema
+    from ..build import Build, BuildOptions
+    from ..paths import CONFIG_DIR
 
-    cfg = load_cell_config(args.config)
-    port = free_tcp_port()
-    data = schema.to_dict(cfg)
-    data["zenoh"] = {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [], "multicast_scouting": False}
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    import yaml
-
-    cell_file = out / "cell.yaml"
-    cell_file.write_text(yaml.safe_dump(data))
-    client = schema.from_mapping(type(cfg), {**data, "zenoh": {"mode": "peer", "connect": [f"tcp/127.0.0.1:{port}"]}})
-    print("arcloop demo: the closed-loop build does not exist yet; running the foundation check:")
-    print(f"  starting arcloopd on tcp/127.0.0.1:{port} (cell '{cfg.cell}') ...")
-    session = open_session(client)
-    try:
-        with DaemonProcess(cell_file, cfg.cell, session) as d:
-            status = get_json(session, Keys(cfg.cell).daemon_status)[0]
-            print(f"  liveliness token {Keys(cfg.cell).alive('daemon')} seen; status: {json.dumps(status)}")
-        print(f"  arcloopd stopped with exit code {d.proc.returncode}")
-    finally:
-        session.close()
-    return 0
+    if (out / "build.sqlite").exists():
+        shutil.rmtree(out)
+    part = CONFIG_DIR / "parts" / "bent_tube_45.yaml"
+    print(f"arcloop demo: {args.mode}-loop build of {part.name} with the hot model against the twin -> {out}/")
+    t0 = time.monotonic()
+    rc = Build(BuildOptions(part=str(part), cell="twin", mode=args.mode, model="hot", out=out, layers=args.layers,
+                            time_scale=args.time_scale), resume=False).run()
+    wall = time.monotonic() - t0
+    report = json.loads((out / "report.json").read_text())
+    print()
+    print(f"  layers built        {report['completed_layers']} of {report['planned_layers']}")
+    print(f"  final-layer RMSE    {report['final_rmse_mm']:.3f} mm   (max over layers {report['max_rmse_mm']:.3f} mm)")
+    print(f"  jobs sent           {report['jobs_sent']}   frames processed {report['frames_processed']}")
+    sp = report.get("speedup_over_real_time")
+    print(f"  wall time           {wall:.0f} s   twin speed-up over real time {sp:.0f}x" if sp else
+          f"  wall time           {wall:.0f} s")
+    print(f"  build store         {out / 'build.sqlite'}")
+    print(f"  report              {out / 'report.json'}")
+    for png in report.get("plots", []):
+        print(f"  plot                {out / png}")
+    print(f"  logs                {out / 'run'}/arcloopd.log, twin.log")
+    return rc

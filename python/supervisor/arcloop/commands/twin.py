@@ -55,10 +55,8 @@ def _run_cell(args: argparse.Namespace) -> int:
     import json
     import os
     import signal
-    import sys
     import threading
 
-    from .. import schema
     from ..bus import open_session
     from ..config import ZenohConfig, load_cell_config
     from ..paths import CONFIG_DIR
@@ -87,7 +85,6 @@ def _run_cell(args: argparse.Namespace) -> int:
     finally:
         twin.stop()
         session.close()
-    _ = schema, sys
     return 0
 
 

@@ -18,7 +18,6 @@ answers JSON (layers deposited, hotness, stand-off flags).
 """
 from __future__ import annotations
 
-import io
 import json
 import logging
 import math
@@ -34,7 +33,6 @@ import numpy as np
 
 from ..bus import Keys
 from ..config import CellConfig
-from ..inform import parse_job
 from ..paths import repo_path
 from .dx200_emulator import ArcEvent, Dx200Emulator
 from .plant import Plant, PlantParams
