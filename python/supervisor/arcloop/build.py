@@ -108,7 +108,9 @@ class TwinLink:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
             errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
-        raise RuntimeError(f"the twin did not answer {key}: {'; '.join(errors) or 'no reply'}")
+        # The daemon is the cell's router: when it is gone the twin cannot be reached either.
+        raise Paused(f"the twin did not answer {key} ({'; '.join(errors) or 'no reply'}): "
+                     f"is the daemon (the cell's Zenoh router) gone?")
 
     def part_state(self) -> bytes:
         return self._get(f"{self.keys.root}/twin/state")

@@ -1,0 +1,199 @@
+"""The closed-loop build end to end, with the real processes: the supervisor (`arcloop build`),
+the daemon (arcloopd), the twin cell (DX200 emulator + plant + IR camera), over real Zenoh and the
+real DX200 protocols on loopback. A shortened part keeps it fast.
+
+Checks are against independent reads: the SQLite store read with sqlite3, the twin's own part
+state (how many layers it really deposited), report figures recomputed from the store.
+"""
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[3]
+PART = REPO / "config" / "parts" / "bent_tube_45.yaml"
+
+
+def _build(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "arcloop", "build", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def _children_of(out: Path) -> list[str]:
+    """Processes (the daemon, the twin) still running with this build folder on their command line."""
+    r = subprocess.run(["pgrep", "-af", str(out)], capture_output=True, text=True)
+    return [ln for ln in r.stdout.splitlines() if "pgrep" not in ln]
+
+
+def _wait_gone(out: Path, timeout_s: float = 10.0) -> list[str]:
+    deadline = time.monotonic() + timeout_s
+    left = _children_of(out)
+    while left and time.monotonic() < deadline:
+        time.sleep(0.1)
+        left = _children_of(out)
+    return left
+
+
+def _layers(db: Path) -> list[tuple]:
+    with sqlite3.connect(db) as c:
+        return c.execute("SELECT layer, state, attempts, v_cmd, solver FROM layers ORDER BY layer").fetchall()
+
+
+def _twin_layers(db: Path) -> int:
+    """Layers the twin's part really has (its deposition history in the last saved state)."""
+    with sqlite3.connect(db) as c:
+        state = c.execute("SELECT state FROM twin_state ORDER BY layer DESC LIMIT 1").fetchone()[0]
+    with np.load(io.BytesIO(state)) as z:
+        return int(z["history"].shape[0])
+
+
+def test_closed_loop_build_against_the_twin(tmp_path):
+    out = tmp_path / "build"
+    r = _build(str(PART), "--cell", "twin", "--mode", "closed", "--model", "hot", "--out", str(out),
+               "--layers", "5", "--time-scale", "100")
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["outcome"] == "complete" and summary["layers"] == 5
+    assert not _wait_gone(out), "daemon or twin still running after the build"
+
+    db = out / "build.sqlite"
+    rows = _layers(db)
+    assert [row[0] for row in rows] == [0, 1, 2, 3, 4]
+    assert all(row[1] == "complete" and row[2] == 1 for row in rows)
+    # Layers after the base were corrected by the daemon's speed service, inside the bounds.
+    for layer, _, _, v_cmd, solver in rows[1:]:
+        info = json.loads(solver)
+        assert info["source"] == "daemon speed service" and info["converged"] is True, (layer, info)
+        v = np.array(json.loads(v_cmd), float)
+        assert v.shape == (50,) and np.all((v >= 3.0) & (v <= 17.0))
+    with sqlite3.connect(db) as c:
+        per_layer = c.execute("SELECT layer, COUNT(*), SUM(height_mm IS NULL) FROM heights GROUP BY layer").fetchall()
+        jobs = c.execute("SELECT COUNT(*) FROM events WHERE kind = 'job_sent'").fetchone()[0]
+        errors = c.execute("SELECT layer, error_mm FROM heights ORDER BY layer, segment").fetchall()
+        texts = c.execute("SELECT job_text FROM layers").fetchall()
+    assert [(l, n) for l, n, _ in per_layer] == [(i, 50) for i in range(5)]
+    assert all(missing <= 0.25 * 50 for _, _, missing in per_layer)
+    assert jobs == 5
+    assert all(t[0].startswith("/JOB\r\n") and t[0].rstrip().endswith("END") for t in texts)
+    assert _twin_layers(db) == 5
+
+    report = json.loads((out / "report.json").read_text())
+    assert report["planned_layers"] == 5 and report["jobs_sent"] == 5 and report["frames_processed"] > 500
+    assert report["wall_s"] > 0 and report["speedup_over_real_time"] > 1
+    for entry in report["layers"]:
+        e = np.array([x for l, x in errors if l == entry["index"] and x is not None])
+        assert entry["rmse_mm"] == pytest.approx(float(np.sqrt(np.mean(e ** 2))), rel=1e-9)
+        assert entry["max_abs_error_mm"] == pytest.approx(float(np.max(np.abs(e))), rel=1e-9)
+    assert report["final_rmse_mm"] == report["layers"][-1]["rmse_mm"]
+    # The closed loop holds the error near the model error (the real CH run: ~0.6 mm).
+    assert report["max_rmse_mm"] < 2.0
+    for png in ("rmse_per_layer.png", "error_map.png", "speed_profiles.png", "shape.png"):
+        assert (out / png).stat().st_size > 5000
+
+
+def test_killed_supervisor_resumes_and_every_layer_is_built_once(tmp_path):
+    out = tmp_path / "build"
+    db = out / "build.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode",
+                             "closed", "--out", str(out), "--layers", "7", "--time-scale", "100"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        done = 0
+        while time.monotonic() < deadline and done < 3:
+            time.sleep(0.2)
+            if db.exists():
+                try:
+                    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+                        done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
+                except sqlite3.OperationalError:
+                    pass
+        assert done >= 3, "the build did not get to layer 3"
+        proc.send_signal(signal.SIGKILL)  # no chance to clean up
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not _wait_gone(out), "the daemon or twin outlived the killed supervisor"
+    with sqlite3.connect(db) as c:
+        before = dict(c.execute("SELECT layer, state FROM layers").fetchall())
+    assert 3 <= sum(s == "complete" for s in before.values()) < 7
+
+    r = _build("--resume", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert not _wait_gone(out)
+    rows = _layers(db)
+    assert [row[0] for row in rows] == list(range(7)) and all(row[1] == "complete" for row in rows)
+    with sqlite3.connect(db) as c:
+        heights = c.execute("SELECT layer, COUNT(*) FROM heights GROUP BY layer").fetchall()
+        resumed = c.execute("SELECT COUNT(*) FROM events WHERE kind = 'resume'").fetchone()[0]
+    assert heights == [(i, 50) for i in range(7)]
+    assert resumed == 1
+    # A layer complete before the kill was never welded again; the twin's part holds each layer once.
+    for layer, state in before.items():
+        if state == "complete":
+            assert rows[layer][2] == 1, f"layer {layer} was started again"
+    assert _twin_layers(db) == 7
+
+
+def test_refuses_a_second_build_in_the_same_folder_and_bad_arguments(tmp_path):
+    out = tmp_path / "b"
+    out.mkdir()
+    (out / "build.sqlite").write_bytes(b"")
+    r = _build(str(PART), "--out", str(out))
+    assert r.returncode == 2 and "exists already" in r.stderr
+    r = _build("--resume", str(tmp_path / "nothing"))
+    assert r.returncode == 2 and "no build store" in r.stderr
+    r = _build(str(PART))
+    assert r.returncode == 2
+
+
+def test_build_pauses_when_the_daemon_dies(tmp_path):
+    out = tmp_path / "build"
+    db = out / "build.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode",
+                             "closed", "--out", str(out), "--layers", "12", "--time-scale", "100"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        done = 0
+        while time.monotonic() < deadline and done < 2:
+            time.sleep(0.2)
+            if db.exists():
+                try:
+                    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+                        done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
+                except sqlite3.OperationalError:
+                    pass
+        daemons = [ln.split()[0] for ln in _children_of(out) if "arcloopd" in ln]
+        assert len(daemons) == 1, _children_of(out)
+        os.kill(int(daemons[0]), signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 3, err[-2000:]
+    assert "paused" in err
+    with sqlite3.connect(db) as c:
+        pauses = [m for (m,) in c.execute("SELECT message FROM events WHERE kind = 'pause'")]
+        states = [s for (s,) in c.execute("SELECT state FROM layers ORDER BY layer")]
+    assert pauses and any("daemon" in m or "no height" in m for m in pauses), pauses
+    # Nothing was started after the pause: complete layers, then at most the one in flight
+    # (started or welded, no heights recorded), then planned ones.
+    n_done = states.count("complete")
+    assert n_done >= 2 and states[:n_done] == ["complete"] * n_done, states
+    rest = states[n_done:]
+    assert all(s == "planned" for s in rest[1:]) and rest[0] in ("planned", "started", "welded"), states
+    with sqlite3.connect(db) as c:
+        assert c.execute("SELECT COUNT(*) FROM heights WHERE layer >= ?", (n_done,)).fetchone()[0] == 0
+    assert not _wait_gone(out)
