@@ -172,7 +172,8 @@ class Build:
             cmd += ["--state", str(state_file)]
         self.twin_log = open(run / "twin.log", "a")
         self.twin_proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                          stderr=self.twin_log, text=True, preexec_fn=die_with_parent)
+                                          stderr=self.twin_log, text=True, preexec_fn=die_with_parent,
+                                          start_new_session=True)
         line = self.twin_proc.stdout.readline()
         if not line:
             raise RuntimeError(f"the twin cell did not start (see {run / 'twin.log'})")

@@ -92,7 +92,10 @@ class DaemonProcess:
         log.debug("starting %s", " ".join(cmd))
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.PIPE, text=True,
-                                     preexec_fn=die_with_parent if self.die_with_parent else None)
+                                     preexec_fn=die_with_parent if self.die_with_parent else None,
+                                     # its own session: a Ctrl-C at the terminal reaches the supervisor
+                                     # only, which then stops at a layer boundary and stops the daemon
+                                     start_new_session=self.die_with_parent)
         self._reader = threading.Thread(target=self._read_stderr, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + self.ready_timeout_s

@@ -197,3 +197,35 @@ def test_build_pauses_when_the_daemon_dies(tmp_path):
     with sqlite3.connect(db) as c:
         assert c.execute("SELECT COUNT(*) FROM heights WHERE layer >= ?", (n_done,)).fetchone()[0] == 0
     assert not _wait_gone(out)
+
+
+def test_ctrl_c_stops_at_a_layer_boundary_with_everything_saved(tmp_path):
+    out = tmp_path / "build"
+    db = out / "build.sqlite"
+    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode",
+                             "closed", "--out", str(out), "--layers", "30", "--time-scale", "100"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        done = 0
+        while time.monotonic() < deadline and done < 2:
+            time.sleep(0.2)
+            if db.exists():
+                try:
+                    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+                        done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
+                except sqlite3.OperationalError:
+                    pass
+        proc.send_signal(signal.SIGINT)
+        stdout, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-2000:]
+    assert json.loads(stdout.strip().splitlines()[-1])["outcome"] == "stopped"
+    assert "stopping after this layer" in err
+    states = [s for (_, s, *_) in _layers(db)]
+    n_done = states.count("complete")
+    assert 2 <= n_done < 30 and states == ["complete"] * n_done + ["planned"] * (30 - n_done), states
+    assert (out / "report.json").exists()
+    assert not _wait_gone(out)
