@@ -89,6 +89,8 @@ void Daemon::StartMeasurement() {
   // The twin stamps frames and state packets with its simulated controller clock.
   options.clock = kind == "twin" ? FusionClock::kController : FusionClock::kHost;
   options.rotation_deg = src.at("rotation_deg").get<int>();
+  options.bit_depth = src.at("bit_depth").get<int>();
+  options.timestamp_offset_s = src.at("timestamp_offset_s").get<double>();
   // A segment at 17 mm/s lasts ~0.18 s: 5 or 6 frames at 30 fps; 3 kept readings make a height.
   options.aggregation.min_count = 3;
   monitor_ = std::make_unique<LayerMonitor>(bus_, keys_, cell, camera, options);

@@ -235,6 +235,12 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
   const double t0 = SteadySeconds();
   RecordLatency(0, t0 - frame.arrival_s);
   const cv::Mat* image = &frame.image;
+  if ((options_.bit_depth == 16) != (frame.image.depth() == CV_16U)) {
+    // A misconfigured camera (8-bit display stream where raw counts were expected, or the
+    // reverse): the thresholds would be wrong, so the frame is not used, and it shows in stats.
+    frames_wrong_depth_.fetch_add(1, std::memory_order_relaxed);
+    return;
+  }
   if (options_.rotation_deg != 0) {
     // Undo the source's clockwise rotation (the buffer is reused frame to frame).
     const int code = options_.rotation_deg == 90    ? cv::ROTATE_90_COUNTERCLOCKWISE
@@ -259,12 +265,13 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
     obs.status = 1;
     if (layer != nullptr) {
       obs.layer = layer->layer;
-      const int line = JobLineAt(frame.t_s);
+      const double t_exposure = frame.t_s + options_.timestamp_offset_s;
+      const int line = JobLineAt(t_exposure);
       const int seg = (line >= 0 && line < static_cast<int>(layer->segment_of_line.size()))
                           ? layer->segment_of_line[line]
                           : -1;
       HeightObservation h;
-      const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), frame.t_s, joints_,
+      const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), t_exposure, joints_,
                                                            LayerFlattening{}, &h, options_.max_joint_gap_s,
                                                            options_.max_joint_hold_s);
       if (hs == HeightStatus::kNoJointState) no_joints_.fetch_add(1, std::memory_order_relaxed);
@@ -414,6 +421,7 @@ nlohmann::json LayerMonitor::Stats() const {
           {"no_segment", no_segment_.load()},
           {"no_joint_state", no_joints_.load()},
           {"frames_between_layers", frames_between_layers_.load()},
+          {"frames_wrong_depth", frames_wrong_depth_.load()},
           {"observations_dropped", observations_dropped_.load()},
           {"layers_finished", layers_finished_.load()},
           {"joint_states", joints_.pushed()},

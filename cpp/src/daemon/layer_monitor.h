@@ -65,6 +65,8 @@ struct LayerMonitorOptions {
   int keep_layers{32};              ///< finished layers kept queryable
   int observation_ring{4096};       ///< observations buffered for publication
   int rotation_deg{0};              ///< clockwise rotation the camera source applied; undone before tracking
+  int bit_depth{16};                ///< expected pixel depth (8 or 16); other frames are counted and skipped
+  double timestamp_offset_s{0.0};   ///< added to a frame's time to get its exposure time (s, host clock)
   bool publish_observations{true};  ///< flame/observation at frame rate
   FlameTrackerOptions tracker;
   HeightEstimatorOptions height;
@@ -154,7 +156,7 @@ class LayerMonitor {
 
   // Counters.
   std::atomic<long> frames_processed_{0}, detections_{0}, heights_ok_{0}, no_segment_{0}, no_joints_{0},
-      observations_dropped_{0}, layers_finished_{0}, frames_between_layers_{0};
+      observations_dropped_{0}, layers_finished_{0}, frames_between_layers_{0}, frames_wrong_depth_{0};
 
   // Finished layers (publish thread writes, bus threads read).
   mutable std::mutex heights_mu_;

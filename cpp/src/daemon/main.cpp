@@ -22,8 +22,13 @@ constexpr const char* kUsage =
     "usage: arcloopd --config CELL.yaml [--log-level debug|info|warning|error]\n"
     "       arcloopd --version | --help\n"
     "\n"
-    "The arcloop real-time daemon: joins the cell's Zenoh network, declares\n"
-    "arcloop/<cell>/alive/daemon and answers arcloop/<cell>/daemon/status.\n"
+    "The arcloop real-time daemon. It joins the cell's Zenoh network (the cell config's\n"
+    "zenoh: section), reads the DX200 UDP state stream (controller.state_host/port) and\n"
+    "the IR camera (camera.source), tracks the flame, turns every frame into a height and\n"
+    "publishes each layer's per-segment heights on arcloop/<cell>/layer/<n>/heights.\n"
+    "It declares arcloop/<cell>/alive/daemon and answers arcloop/<cell>/daemon/status,\n"
+    "arcloop/<cell>/daemon/layer (arm a layer), arcloop/<cell>/layer/<n>/heights and\n"
+    "arcloop/<cell>/speed/plan (the speed-profile optimizer); statistics on daemon/stats.\n"
     "Stops cleanly on SIGINT/SIGTERM. Exit 2 on a bad command line or config.\n";
 
 struct Args {

@@ -195,6 +195,12 @@ class Build:
         return cfg, None
 
     def stop_cell(self) -> None:
+        for d in getattr(self, "_decls", []):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self._decls = []
         try:
             if getattr(self, "client", None):
                 self.client.close()
@@ -262,6 +268,10 @@ class Build:
             else:
                 cfg, twin = self._join_real_cell()
             keys = Keys(cfg.cell)
+            # The supervisor is visible on the cell: a liveliness token and build/status per layer.
+            self._decls = [self.session.liveliness().declare_token(keys.alive("supervisor"))]
+            status_pub = self.session.declare_publisher(keys.build_status)
+            self._decls.append(status_pub)
             daemon = DaemonLink(self.session, keys)
             if not daemon.wait_alive(20.0):
                 raise Paused(f"no daemon on {keys.alive('daemon')}: start arcloopd for cell {cfg.cell}")
@@ -288,8 +298,16 @@ class Build:
                 if bool(plan.is_base[i]):
                     self._calibrate_offset(store, plan, i)
 
+            bar = ProgressBar(layers.layers)
+
+            def progress(outcome, end: int) -> None:
+                bar(outcome, end)
+                status_pub.put(json.dumps({"layer": outcome.layer, "planned_layers": layers.layers,
+                                           "rmse_mm": outcome.rmse_mm, "missing_segments": outcome.missing,
+                                           "layer_wall_s": outcome.wall_s, "eta_s": bar.eta_s, "mode": o.mode}))
+
             seq = Sequencer(store, layers, ControllerLink(self.client), daemon, settings, write_job, twin=twin,
-                            progress=ProgressBar(layers.layers), on_layer_done=after_layer)
+                            progress=progress, on_layer_done=after_layer)
             try:
                 outcome = seq.run()
             finally:

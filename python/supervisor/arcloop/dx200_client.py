@@ -400,7 +400,7 @@ class Dx200Client:
                 ftp.quit()
             except (OSError, ftplib.Error, EOFError):
                 ftp.close()
-        log.info("uploaded %s (%d bytes)", fname, len(data))
+        log.debug("uploaded %s (%d bytes)", fname, len(data))
         return fname
 
     def delete_job(self, name: str) -> None:

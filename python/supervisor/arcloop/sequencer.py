@@ -224,12 +224,14 @@ class ProgressBar:
         self.stream = stream or sys.stderr
         self.t0 = time.monotonic()
         self.done = 0
+        self.eta_s = 0.0
 
     def __call__(self, outcome: LayerOutcome, end: int) -> None:
         self.done += 1
         elapsed = time.monotonic() - self.t0
         left = max(0, end - outcome.layer - 1)
         eta = elapsed / self.done * left
+        self.eta_s = eta
         frac = (outcome.layer + 1) / self.total
         bar = "#" * int(30 * frac) + "." * (30 - int(30 * frac))
         rmse = "  n/a  " if outcome.rmse_mm is None else f"{outcome.rmse_mm:5.2f} mm"

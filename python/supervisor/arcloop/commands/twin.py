@@ -22,8 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--plan", required=True, help="the plan file (arcloop plan / arcloop build write it)")
     r.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (the daemon's)")
     r.add_argument("--state-to", default=None, metavar="HOST:PORT", help="where the UDP state stream goes")
-    r.add_argument("--time-scale", type=float, default=20.0, help="controller seconds per wall second")
-    r.add_argument("--fps", type=float, default=15.0, help="camera frames per controller second")
+    r.add_argument("--time-scale", type=float, default=20.0,
+                   help="upper bound of controller seconds per wall second (default 20; the camera paces the clock)")
+    r.add_argument("--fps", type=float, default=30.0, help="camera frames per controller second (default 30)")
     r.add_argument("--plant", default=None, help="plant parameters (default: config/twin/plant.yaml)")
     r.add_argument("--state", default=None, help="restore the part from this plant state (npz)")
     r.add_argument("--seed", type=int, default=0, help="random seed of the plant and the camera")
@@ -55,6 +56,7 @@ def _run_cell(args: argparse.Namespace) -> int:
     import json
     import os
     import signal
+    import sys
     import threading
 
     from ..bus import open_session
@@ -83,8 +85,19 @@ def _run_cell(args: argparse.Namespace) -> int:
         while not done.wait(0.5):
             pass
     finally:
-        twin.stop()
-        session.close()
+        # Bounded clean-up: with the daemon (the cell's router) gone, a blocked frame publication
+        # or the session close can wait for Zenoh's lease; the twin holds nothing to flush (its part
+        # state lives in the supervisor's build store), so it leaves after 3 s whatever happens.
+        def cleanup() -> None:
+            twin.stop()
+            session.close()
+
+        t = threading.Thread(target=cleanup, daemon=True)
+        t.start()
+        t.join(3.0)
+        if t.is_alive():
+            sys.stderr.flush()
+            os._exit(0)
     return 0
 
 

@@ -61,7 +61,7 @@ def polar_height(p_P: np.ndarray, axis_point: np.ndarray, theta: float, base: fl
 @dataclass
 class TwinSettings:
     time_scale: float = 20.0        # controller seconds per wall second
-    fps: float = 15.0               # camera frames per controller second
+    fps: float = 30.0               # camera frames per controller second
     arc_offset_mm: float = 1.5      # the arc's bright centre above the surface (removed by calibration)
     seed: int = 0
     render_idle: bool = False       # render frames while no job runs (a real camera always streams)
