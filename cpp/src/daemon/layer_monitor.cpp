@@ -231,7 +231,21 @@ void LayerMonitor::RecordLatency(int stage, double seconds) {
                                                                             std::memory_order_relaxed);
 }
 
-void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
+bool LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
+  if (layer != nullptr) {
+    // The frame may be newer than the last joint state (the stream and the camera travel apart):
+    // wait for the stream, bounded, rather than hold stale joints.
+    CellJoints q;
+    const double t = frame.t_s + options_.timestamp_offset_s;
+    if (joints_.Interpolate(t, &q, options_.max_joint_gap_s, options_.max_joint_hold_s) ==
+        JointInterpolationStatus::kTooNew) {
+      const double now = SteadySeconds();
+      if (waiting_since_ == 0.0) waiting_since_ = now;
+      if (now - waiting_since_ < options_.max_joint_wait_s) return false;
+    }
+    if (waiting_since_ != 0.0) frames_waited_.fetch_add(1, std::memory_order_relaxed);
+    waiting_since_ = 0.0;
+  }
   const double t0 = SteadySeconds();
   RecordLatency(0, t0 - frame.arrival_s);
   const cv::Mat* image = &frame.image;
@@ -239,7 +253,7 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
     // A misconfigured camera (8-bit display stream where raw counts were expected, or the
     // reverse): the thresholds would be wrong, so the frame is not used, and it shows in stats.
     frames_wrong_depth_.fetch_add(1, std::memory_order_relaxed);
-    return;
+    return true;
   }
   if (options_.rotation_deg != 0) {
     // Undo the source's clockwise rotation (the buffer is reused frame to frame).
@@ -304,6 +318,7 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
       observations_dropped_.fetch_add(1, std::memory_order_relaxed);
     }
   }
+  return true;
 }
 
 void LayerMonitor::FrameLoop() {
@@ -332,7 +347,10 @@ void LayerMonitor::FrameLoop() {
       }
     }
     if (f == nullptr) continue;
-    ProcessFrame(*f, active_.get());
+    if (!ProcessFrame(*f, active_.get())) {
+      std::this_thread::sleep_for(std::chrono::microseconds(500));
+      continue;  // the same frame again, once the state stream has caught up
+    }
     queue_.Release();
     if (options_.publish_observations) publish_cv_.notify_all();
   }
@@ -422,6 +440,7 @@ nlohmann::json LayerMonitor::Stats() const {
           {"no_joint_state", no_joints_.load()},
           {"frames_between_layers", frames_between_layers_.load()},
           {"frames_wrong_depth", frames_wrong_depth_.load()},
+          {"frames_waited_for_joints", frames_waited_.load()},
           {"observations_dropped", observations_dropped_.load()},
           {"layers_finished", layers_finished_.load()},
           {"joint_states", joints_.pushed()},

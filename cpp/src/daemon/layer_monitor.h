@@ -61,6 +61,7 @@ struct LayerMonitorOptions {
   FusionClock clock{FusionClock::kHost};
   double max_joint_gap_s{0.1};      ///< largest state-stream gap interpolated across (s)
   double max_joint_hold_s{0.02};    ///< a frame up to this much newer than the last state uses it (s)
+  double max_joint_wait_s{0.25};    ///< wall time a frame waits for the state stream to reach its time (s)
   double finish_grace_s{0.25};      ///< wall time to wait for late frames after the job ends (s)
   int keep_layers{32};              ///< finished layers kept queryable
   int observation_ring{4096};       ///< observations buffered for publication
@@ -108,7 +109,9 @@ class LayerMonitor {
   };
   void FrameLoop();
   void PublishLoop();
-  void ProcessFrame(const Frame& frame, ActiveLayer* layer);
+  // False: the joint states do not reach the frame's time yet (the state stream is behind the
+  // camera); the frame stays in the queue and is tried again.
+  bool ProcessFrame(const Frame& frame, ActiveLayer* layer);
   int JobLineAt(double t) const;
   void RecordLatency(int stage, double seconds);
 
@@ -155,6 +158,8 @@ class LayerMonitor {
   std::atomic<std::uint64_t> latency_count_[kStages] = {};
 
   // Counters.
+  double waiting_since_{0.0};  // frame thread: when the frame at the queue's front started waiting
+  std::atomic<long> frames_waited_{0};
   std::atomic<long> frames_processed_{0}, detections_{0}, heights_ok_{0}, no_segment_{0}, no_joints_{0},
       observations_dropped_{0}, layers_finished_{0}, frames_between_layers_{0}, frames_wrong_depth_{0};
 

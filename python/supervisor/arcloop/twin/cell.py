@@ -35,6 +35,7 @@ from ..bus import Keys
 from ..config import CellConfig
 from ..paths import repo_path
 from .dx200_emulator import ArcEvent, Dx200Emulator
+from .calibrate import INTERLAYER_S
 from .plant import Plant, PlantParams
 from .renderer import Renderer, RendererConfig, Scene
 
@@ -97,6 +98,9 @@ class TwinCell:
         self.camera_q = self._camera_joints()
         self.emu = Dx200Emulator(host="127.0.0.1", state_to=state_to, time_scale=settings.time_scale)
         self.emu.robot2_q = self.camera_q[0].copy()
+        # Controller time stands still between jobs: the part cools by the arc-off time of the jobs
+        # themselves, at least INTERLAYER_S (the torch return the plant was calibrated with).
+        self.emu.idle_clock = False
         self.emu.on_arc(self._on_arc)
         self.renderer = Renderer(RendererConfig(width=cam.width, height=cam.height, fps=settings.fps),
                                  projector=self._project, seed=settings.seed)
@@ -214,7 +218,7 @@ class TwinCell:
         direction = int(plan.directions[layer])
         with self._lock:
             if self._last_arc_off is not None:
-                self.plant.cool(max(0.0, ev.time_s - self._last_arc_off))
+                self.plant.cool(max(INTERLAYER_S, ev.time_s - self._last_arc_off))
             if bool(plan.is_base[layer]):
                 # The base layer is welded at its own (higher) feed rate: its thickness is the plan's.
                 self.plant.set_surface(np.full(n, float(plan.h_d[layer].mean())) +

@@ -364,6 +364,9 @@ class Dx200Emulator:
         #: optional ``gate(t)``: called by the clock thread before controller time advances to t; it may
         #: block (the twin's camera uses it so that no frame is skipped)
         self.gate: Callable[[float], None] | None = None
+        #: False: controller time stands still while no job runs (the twin: the time a supervisor
+        #: spends between jobs must not depend on how fast the host is)
+        self.idle_clock = True
         self.packets_sent = 0
         self.refused_uploads = 0
         self.callback_errors = 0
@@ -787,7 +790,8 @@ class Dx200Emulator:
                     next_wall = time.monotonic()
             with self._lock:
                 try:
-                    self._advance(dt)
+                    if self.running or self.idle_clock:
+                        self._advance(dt)
                 except Exception:
                     log.exception("executor failed; job stopped")
                     self._stop_job("internal error")
