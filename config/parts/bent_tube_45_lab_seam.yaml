@@ -23,3 +23,8 @@ placement:
 kinematics:
   enabled: true
   turntable_deg: 180.0
+# With the seam on the thin side the default torch heading drives the MA2010's wrist through a
+# near-singular pose around layers 60-68 (joint speeds above the limits at the nominal speeds);
+# the torch turned 180 deg about the vertical keeps every segment within the joint speed limits.
+torch:
+  yaw_deg: 180.0

@@ -17,6 +17,8 @@ from pathlib import Path
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/demo", help="output folder (replaced if it holds an earlier demo)")
     p.add_argument("--mode", default="closed", choices=["open", "closed"])
+    p.add_argument("--part", default="bent_tube_45_lab_seam.yaml",
+                   help="a part of config/parts/ (default: the 45 degree tube with the lab's seam on the thin side)")
     p.add_argument("--layers", type=int, default=None, help="a shortened part: only the first N layers")
     p.add_argument("--time-scale", type=float, default=100.0,
                    help="upper bound of the twin's speed-up (the camera sets the actual pace)")
@@ -25,15 +27,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..build import Build, BuildOptions
     from ..paths import CONFIG_DIR
+    from ..sequencer import Paused
 
     out = Path(args.out)
     if (out / "build.sqlite").exists():
         shutil.rmtree(out)
-    part = CONFIG_DIR / "parts" / "bent_tube_45.yaml"
+    part = CONFIG_DIR / "parts" / args.part
     print(f"arcloop demo: {args.mode}-loop build of {part.name} with the hot model against the twin -> {out}/")
     t0 = time.monotonic()
-    rc = Build(BuildOptions(part=str(part), cell="twin", mode=args.mode, model="hot", out=out, layers=args.layers,
-                            time_scale=args.time_scale), resume=False).run()
+    try:
+        rc = Build(BuildOptions(part=str(part), cell="twin", mode=args.mode, model="hot", out=out,
+                                layers=args.layers, time_scale=args.time_scale), resume=False).run()
+    except Paused as p:
+        print(f"arcloop demo: the build did not start: {p}")
+        return 3
     wall = time.monotonic() - t0
     report = json.loads((out / "report.json").read_text())
     print()
