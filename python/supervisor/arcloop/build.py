@@ -27,7 +27,8 @@ from .daemon_link import DaemonLink
 from .daemon_process import DaemonProcess, die_with_parent
 from .netutil import free_tcp_port, free_udp_port
 from .paths import CONFIG_DIR, repo_path
-from .report import atomic_write_bytes, write_report
+from .atomic import write_bytes as atomic_write_bytes
+from .report import write_report
 from .sequencer import LoopSettings, Paused, ProgressBar, Sequencer
 
 log = logging.getLogger("arcloop.build")

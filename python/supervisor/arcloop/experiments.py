@@ -227,7 +227,7 @@ def plot_rmse(results: dict[str, CaseResult], path, real: dict[str, np.ndarray] 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .twin.plant import write_atomic
+    from .atomic import write_bytes as write_atomic
     import io
 
     colors = {"OC": "tab:blue", "OH": "tab:orange", "CC": "tab:green", "CH": "tab:red"}

@@ -28,15 +28,13 @@ import io
 import json
 import logging
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import schema
+from . import atomic, schema
 from .process import ProcessConfig
 from .schema import ConfigError, field
 
@@ -435,17 +433,9 @@ class Plan:
                    if f.name not in self._ARRAYS and f.name != "metadata"}
         meta = {"format": PLAN_FORMAT, "scalars": scalars, "metadata": self.metadata}
         arrays = {name: np.asarray(getattr(self, name)) for name in self._ARRAYS}
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-        os.chmod(tmp, 0o644)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, p)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        buf = io.BytesIO()
+        np.savez_compressed(buf, meta=np.array(json.dumps(meta)), **arrays)
+        atomic.write_bytes(p, buf.getvalue())
         return p
 
     @classmethod
@@ -479,23 +469,8 @@ class Plan:
                            + [f"{v:.6f}" for v in self.p_P[i, k]] + [f"{v:.9f}" for v in self.q_robot[i, k]]
                            + [f"{v:.9f}" for v in self.q_pos[i, k]]
                            + [int(self.robot_status[i, k]), int(self.positioner_status[i])])
-        _write_text_atomic(p, buf.getvalue())
+        atomic.write_text(p, buf.getvalue())
         return p
-
-
-def _write_text_atomic(p: Path, text: str) -> None:
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    os.chmod(tmp, 0o644)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # ---- planning -------------------------------------------------------------------------------

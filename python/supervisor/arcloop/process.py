@@ -7,14 +7,12 @@ the torch speed bounds the optimiser and planner may use, and where the numbers 
 from __future__ import annotations
 
 import dataclasses
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
 
-from . import schema
+from . import atomic, schema
 from .schema import ConfigError, field
 
 
@@ -56,20 +54,7 @@ def load_process(path: str | Path) -> ProcessConfig:
 
 def write_yaml_atomic(path: str | Path, data: dict, header: str = "") -> None:
     """Writes a YAML file through a temp file, fsync and rename (never half-written)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    os.chmod(tmp, 0o644)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(header)
-            yaml.safe_dump(data, fh, sort_keys=False)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic.write_text(path, header + yaml.safe_dump(data, sort_keys=False))
 
 
 def save_process(cfg: ProcessConfig, path: str | Path) -> None:

@@ -44,6 +44,21 @@ def _wait_gone(out: Path, timeout_s: float = 10.0) -> list[str]:
     return left
 
 
+def _wait_complete(db: Path, n: int, timeout_s: float = 120.0) -> int:
+    """Waits (reading the store read-only, as any other process could) until n layers are complete."""
+    deadline = time.monotonic() + timeout_s
+    done = 0
+    while time.monotonic() < deadline and done < n:
+        time.sleep(0.2)
+        if db.exists():
+            try:
+                with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+                    done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
+            except sqlite3.OperationalError:
+                pass
+    return done
+
+
 def _layers(db: Path) -> list[tuple]:
     with sqlite3.connect(db) as c:
         return c.execute("SELECT layer, state, attempts, v_cmd, solver FROM layers ORDER BY layer").fetchall()
@@ -108,16 +123,7 @@ def test_killed_supervisor_resumes_and_every_layer_is_built_once(tmp_path):
                              "closed", "--out", str(out), "--layers", "7", "--time-scale", "100"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 120
-        done = 0
-        while time.monotonic() < deadline and done < 3:
-            time.sleep(0.2)
-            if db.exists():
-                try:
-                    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
-                        done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
-                except sqlite3.OperationalError:
-                    pass
+        done = _wait_complete(db, 3)
         assert done >= 3, "the build did not get to layer 3"
         proc.send_signal(signal.SIGKILL)  # no chance to clean up
         proc.wait(10)
@@ -165,16 +171,7 @@ def test_build_pauses_when_the_daemon_dies(tmp_path):
                              "closed", "--out", str(out), "--layers", "12", "--time-scale", "100"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        done = 0
-        while time.monotonic() < deadline and done < 2:
-            time.sleep(0.2)
-            if db.exists():
-                try:
-                    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
-                        done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
-                except sqlite3.OperationalError:
-                    pass
+        done = _wait_complete(db, 2)
         daemons = [ln.split()[0] for ln in _children_of(out) if "arcloopd" in ln]
         assert len(daemons) == 1, _children_of(out)
         os.kill(int(daemons[0]), signal.SIGKILL)
@@ -206,16 +203,7 @@ def test_ctrl_c_stops_at_a_layer_boundary_with_everything_saved(tmp_path):
                              "closed", "--out", str(out), "--layers", "30", "--time-scale", "100"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 120
-        done = 0
-        while time.monotonic() < deadline and done < 2:
-            time.sleep(0.2)
-            if db.exists():
-                try:
-                    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
-                        done = c.execute("SELECT COUNT(*) FROM layers WHERE state = 'complete'").fetchone()[0]
-                except sqlite3.OperationalError:
-                    pass
+        done = _wait_complete(db, 2)
         proc.send_signal(signal.SIGINT)
         stdout, err = proc.communicate(timeout=120)
     finally:

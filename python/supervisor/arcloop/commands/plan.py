@@ -78,7 +78,7 @@ def plot_plan(plan, path: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import planner, process
+    from .. import atomic, planner, process
     from ..schema import ConfigError
 
     part = planner.load_part(args.part)
@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         summary["files"]["plot"] = str(plot_plan(plan, out / "heights.png"))
     problems = plan.problems(limit=20)
     summary["problems"] = problems
-    planner._write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic.write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     if args.json:
         print(json.dumps(summary))
         return 0

@@ -33,12 +33,12 @@ from __future__ import annotations
 import io
 import json
 import logging
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field as dc_field
 from pathlib import Path
 
 import numpy as np
+
+from ..atomic import write_bytes as write_atomic
 
 from .. import schema
 from ..schema import ConfigError, field
@@ -141,26 +141,6 @@ def default_plant_params() -> PlantParams:
 
     p = CONFIG_DIR / "twin" / "plant.yaml"
     return load_plant_params(p) if p.is_file() else PlantParams()
-
-
-def write_atomic(path: str | Path, data: bytes) -> None:
-    """Temp file in the same folder, fsync, rename: the file is whole or absent."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)   # mkstemp creates 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 @dataclass
