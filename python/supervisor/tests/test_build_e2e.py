@@ -186,11 +186,11 @@ def test_build_pauses_when_the_daemon_dies(tmp_path):
         states = [s for (s,) in c.execute("SELECT state FROM layers ORDER BY layer")]
     assert pauses and any("daemon" in m or "no height" in m for m in pauses), pauses
     # Nothing was started after the pause: complete layers, then at most the one in flight
-    # (started or welded, no heights recorded), then planned ones.
+    # (job_written: nothing sent; started or welded: no heights recorded), then planned ones.
     n_done = states.count("complete")
     assert n_done >= 2 and states[:n_done] == ["complete"] * n_done, states
     rest = states[n_done:]
-    assert all(s == "planned" for s in rest[1:]) and rest[0] in ("planned", "started", "welded"), states
+    assert all(s == "planned" for s in rest[1:]) and rest[0] in ("planned", "job_written", "started", "welded"), states
     with sqlite3.connect(db) as c:
         assert c.execute("SELECT COUNT(*) FROM heights WHERE layer >= ?", (n_done,)).fetchone()[0] == 0
     assert not _wait_gone(out)
