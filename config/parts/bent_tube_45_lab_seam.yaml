@@ -17,8 +17,12 @@ base:
 # positioner's tilt brings each new layer towards the MA2010, and the 150 mm / -100 mm offset puts
 # the first layers inside the MA2010's reach with a vertical torch (the table centre, ~1885 mm from
 # the robot base, is just beyond it). `arcloop plan` flags any point the robot cannot reach.
+# Here 170 mm, not the demo part's 150 mm: with this path's first point at 150 mm the planner's
+# default MA2010 seed lands on the other elbow branch (q2 ~107 deg) and the plan flips branch at
+# layer 54 (joint speeds above their limits: `arcloop build` refuses the plan); from 160 mm on, the
+# plan stays on the demo part's branch for all 107 layers with both models (170 for margin).
 placement:
-  offset_mm: [150.0, -100.0, 0.0]
+  offset_mm: [170.0, -100.0, 0.0]
   yaw_deg: 0.0
 kinematics:
   enabled: true

@@ -60,6 +60,7 @@ class BuildOptions:
     fps: float = 30.0
     seed: int = 0
     missing_fraction_max: float = 0.25
+    pause_on_standoff: bool = True
 
 
 class PlanLayers:
@@ -237,6 +238,7 @@ class Build:
             o.part, o.cell, o.mode, o.model = saved["part"], saved["cell"], saved["mode"], saved["model"]
             o.layers, o.beta, o.v_min, o.v_max = saved["layers"], saved["beta"], saved["v_min"], saved["v_max"]
             o.time_scale, o.fps, o.seed = saved["time_scale"], saved["fps"], saved["seed"] + 1
+            o.pause_on_standoff = saved.get("pause_on_standoff", True)
             plan = Plan.load(plan_path)
             store.event("resume", f"resumed at layer {store.first_incomplete_layer()}")
         else:
@@ -275,7 +277,8 @@ class Build:
             layers = PlanLayers(plan, store, core, model)
             layers.layers = store.planned_layers()
             settings = LoopSettings(mode=o.mode, a=process.a, b=process.b, v_min=o.v_min, v_max=o.v_max, beta=o.beta,
-                                    missing_fraction_max=o.missing_fraction_max)
+                                    missing_fraction_max=o.missing_fraction_max,
+                                    pause_on_standoff=o.pause_on_standoff)
 
             def write_job(i: int, pl: dict, v: np.ndarray):
                 try:

@@ -6,18 +6,29 @@ layer's speeds solved from the previous layer's measured heights with the cold /
 ``||dh_d - f(v)||^2 + beta ||D v||^2`` within ``[v_min, v_max]``, nominal speeds as the
 initial guess, falling back to them when the solver fails).
 
-The nominal plan comes from the project's planner (``arcloop.planner`` on
-``config/parts/bent_tube_45_lab_seam.yaml``: the demo tube with the seam where the lab had it,
-:func:`planned_tube`) and the speeds from the project's
-optimizer (``arcloop.core.solve_speed_profile``, :func:`solve_speeds`); the closed-form
-geometry (:func:`nominal_tube_plan`) and SciPy's L-BFGS-B remain as the fallbacks/references.
-Until ``arcloop build --cell twin`` exists this loop drives the plant directly (no daemon).
+Two ways to run a case:
+
+- :func:`run_case_build` (the default of ``arcloop experiment paper-cases``): the real loop, the
+  same as ``arcloop build PART --cell twin --mode open|closed --model cold|hot``: the daemon
+  arcloopd, the twin cell process (DX200 emulator, plant, IR camera) and the supervisor over
+  Zenoh and the DX200 protocols, one build folder (build.sqlite, report.json) per case. Its
+  figures are read back from the case's ``report.json``.
+- :func:`run_case` (``--in-process``): the plant, planner and optimizer driven directly, no
+  daemon, no camera (about a second per case; used by the fast tests).
+
+The part is ``config/parts/bent_tube_45_lab_seam.yaml`` (:data:`DEFAULT_PART`): the demo tube
+with the seam where the lab had it. In-process, the nominal plan comes from the project's planner
+(:func:`planned_tube`) and the speeds from the project's optimizer
+(``arcloop.core.solve_speed_profile``, :func:`solve_speeds`); the closed-form geometry
+(:func:`nominal_tube_plan`) and SciPy's L-BFGS-B remain as the fallbacks/references.
 """
 from __future__ import annotations
 
 import functools
+import json
 import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +38,7 @@ log = logging.getLogger("arcloop.experiments")
 
 CASES = ("OC", "OH", "CC", "CH")
 CASES_OF_RUN = {"OH": "OH", "CC": "CC", "CH": "CH", "OC": "OC"}
+CASE_MODES = {"OC": ("open", "cold"), "OH": ("open", "hot"), "CC": ("closed", "cold"), "CH": ("closed", "hot")}
 INTERLAYER_S = 10.0          # torch return / positioner move between layers (arc off), s
 
 
@@ -87,11 +99,17 @@ def _plan(part_file: str):
     return plan_part(part, process, kinematics=False)
 
 
-def planned_tube(layers: int | None = None, part_file: str | None = None) -> TubePlan:
-    """The tube from the project's planner (no kinematics needed here), angled layers only."""
+def default_part() -> Path:
+    """The part of the study's four cases: the 45 degree tube with its path starting on the thin
+    side, where the real builds had their arc start/stop seam (see the part file)."""
     from .paths import CONFIG_DIR
 
-    plan = _plan(str(part_file or CONFIG_DIR / "parts" / "bent_tube_45_lab_seam.yaml"))
+    return CONFIG_DIR / "parts" / "bent_tube_45_lab_seam.yaml"
+
+
+def planned_tube(layers: int | None = None, part_file: str | Path | None = None) -> TubePlan:
+    """The tube from the project's planner (no kinematics needed here), angled layers only."""
+    plan = _plan(str(part_file or default_part()))
     angled = ~plan.is_base
     dh = plan.dh_nom[angled]
     if np.ptp(dh, axis=0).max() > 1e-9:
@@ -104,13 +122,13 @@ def planned_tube(layers: int | None = None, part_file: str | None = None) -> Tub
     return tp
 
 
-def default_plan(layers: int) -> TubePlan:
+def default_plan(layers: int | None, part_file: str | Path | None = None) -> TubePlan:
     """The planner's tube when it is available, else the closed-form stand-in."""
     try:
-        return planned_tube(layers)
+        return planned_tube(layers, part_file)
     except ImportError:
         log.info("arcloop.planner not available: closed-form tube geometry")
-        return nominal_tube_plan(layers)
+        return nominal_tube_plan(105 if layers is None else layers)
 
 
 def solve_speeds(dh_target: np.ndarray, model: PowerLaw, v_min: float, v_max: float, beta: float,
@@ -220,8 +238,99 @@ def run_case(case: str, layers: int = 105, params: PlantParams | None = None, se
                       speeds, meas_err, flagged, failures)
 
 
-def plot_rmse(results: dict[str, CaseResult], path, real: dict[str, np.ndarray] | None = None) -> None:
-    """Per-layer RMS error of the cases (log scale, as the study plots it), real runs dashed."""
+@dataclass
+class BuildCaseResult:
+    """One case run through ``arcloop build --cell twin``: its build folder and what its report says."""
+
+    case: str
+    out: Path                      # the case's build folder (build.sqlite, report.json, plan.npz, ...)
+    exit_code: int                 # the build's: 0 done, 3 paused, other: failed
+    report: dict | None            # report.json as written by the build (None if it wrote none)
+    rmse_mm: np.ndarray            # per completed angled layer (base layers left out), first angled layer first
+    base_layers: int = 0
+    paused: str | None = None      # the pause's reason (e.g. the stand-off limit), None if not paused
+    failed: str | None = None
+    standoff_layers: list[int] = field(default_factory=list)   # layers past the stand-off limit, not paused on
+
+    def summary(self) -> dict:
+        """The case's entry of summary.json, taken from its report.json."""
+        r = self.report or {}
+        s: dict = {"max_rmse_mm": r.get("max_rmse_mm"), "final_rmse_mm": r.get("final_rmse_mm"),
+                   "layers": int(r.get("completed_layers", 0))}
+        if self.paused is not None:
+            s["paused"] = self.paused
+        if self.failed is not None:
+            s["failed"] = self.failed
+        if self.standoff_layers:
+            s["standoff_layers"] = len(self.standoff_layers)
+        return s
+
+
+def run_case_build(case: str, out: str | Path, part: str | Path | None = None, layers: int | None = None,
+                   time_scale: float = 100.0, seed: int = 0, settings: CaseSettings | None = None,
+                   pause_on_standoff: bool = True) -> BuildCaseResult:
+    """Builds the part with one of the four cases through the real loop (``arcloop build --cell twin``).
+
+    ``out`` must not hold a build yet. ``layers`` counts the build's layers as ``arcloop build
+    --layers`` does (base layers included; None: the whole part). A pause (exit 3: the stand-off
+    limit of an open-loop case, a missing daemon, ...) is a result, not an error: the layers welded
+    so far are in the report and the reason in :attr:`BuildCaseResult.paused`. With
+    ``pause_on_standoff=False`` a layer past the stand-off limit is recorded (a "standoff" event)
+    and the build goes on, as the real open-loop run did (its weld oxidised).
+    """
+    from .build import Build, BuildOptions
+    from .planner import Plan
+    from .sequencer import Paused
+
+    if case not in CASES:
+        raise ValueError(f"case: expected one of {CASES}, got {case!r}")
+    out = Path(out)
+    if (out / "build.sqlite").exists():
+        raise ValueError(f"{out / 'build.sqlite'} exists: the case folder already holds a build (choose a new --out)")
+    s = settings or CaseSettings()
+    mode, model = CASE_MODES[case]
+    opts = BuildOptions(part=str(part or default_part()), cell="twin", mode=mode, model=model, out=out,
+                        layers=layers, beta=s.beta, v_min=s.v_min, v_max=s.v_max, time_scale=time_scale, seed=seed,
+                        pause_on_standoff=pause_on_standoff)
+    paused = failed = None
+    log.info("%s: arcloop build %s --cell twin --mode %s --model %s --out %s", case, opts.part, mode, model, out)
+    try:
+        code = Build(opts, resume=False).run()
+    except Paused as p:      # raised before the build store exists (e.g. an unreachable plan)
+        code, paused = 3, str(p)
+    except Exception as e:   # noqa: BLE001 - one failed case must not lose the others
+        log.exception("%s: the build failed", case)
+        code, failed = 1, f"{type(e).__name__}: {e}"
+    report = None
+    if (out / "report.json").is_file():
+        report = json.loads((out / "report.json").read_text())
+    if code == 3 and paused is None:
+        pauses = (report or {}).get("pauses") or []
+        paused = pauses[-1] if pauses else "paused (no reason recorded)"
+    elif code not in (0, 3) and failed is None:
+        failed = f"arcloop build exited with {code}"
+    base = 0
+    rmse = np.zeros(0)
+    if report is not None and (out / "plan.npz").is_file():
+        is_base = np.asarray(Plan.load(out / "plan.npz").is_base, bool)
+        base = int(is_base.sum())
+        rows = [(e["index"], e["rmse_mm"]) for e in report.get("layers", []) if not is_base[e["index"]]]
+        rmse = np.array([np.nan if r is None else r for _, r in sorted(rows)], float)
+    standoff: list[int] = []
+    if (out / "build.sqlite").is_file():
+        from .build_store import BuildStore
+
+        with BuildStore.open(out / "build.sqlite") as store:
+            standoff = sorted({int(ev["layer"]) for ev in store.events("standoff") if ev.get("layer") is not None})
+    return BuildCaseResult(case, out, code, report, rmse, base, paused, failed, standoff)
+
+
+def plot_rmse(results: dict[str, CaseResult | BuildCaseResult], path, real: dict[str, np.ndarray] | None = None,
+              label: str = "twin") -> None:
+    """Per-layer RMS error of the cases (log scale, as the study plots it), real runs dashed.
+
+    ``results``: anything with ``rmse_mm`` per angled layer (layer 1 = the first angled layer, as
+    in the real runs); a paused case's curve ends at its last layer, marked with an x."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -233,7 +342,11 @@ def plot_rmse(results: dict[str, CaseResult], path, real: dict[str, np.ndarray] 
     colors = {"OC": "tab:blue", "OH": "tab:orange", "CC": "tab:green", "CH": "tab:red"}
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
     for name, r in results.items():
-        ax.plot(np.arange(1, r.rmse_mm.size + 1), r.rmse_mm, color=colors.get(name), label=f"{name} twin")
+        paused = getattr(r, "paused", None) is not None
+        text = f"{name} {label}" + (f" (paused, layer {r.rmse_mm.size})" if paused else "")
+        ax.plot(np.arange(1, r.rmse_mm.size + 1), r.rmse_mm, color=colors.get(name), label=text)
+        if paused and r.rmse_mm.size:
+            ax.plot([r.rmse_mm.size], [r.rmse_mm[-1]], "x", color=colors.get(name), ms=8)
     for name, curve in (real or {}).items():
         ax.plot(np.arange(1, curve.size + 1), curve, "--", color=colors.get(name), alpha=0.7, label=f"{name} real")
     ax.set_yscale("log")

@@ -42,6 +42,7 @@ class LoopSettings:
     missing_fraction_max: float = 0.25   # pause when more of a layer's segments have no height
     job_timeout_s: float = 600.0   # wall time allowed for one layer job
     heights_timeout_s: float = 30.0
+    pause_on_standoff: bool = True     # False: record a "standoff" event and go on (as the real open-loop run did)
 
 
 class Controller(Protocol):
@@ -166,8 +167,10 @@ class Sequencer:
             missing = int(np.sum(~np.isfinite(h)))
             if self.twin is not None:
                 flag = self.twin.standoff_flag(i)
-                if flag:
+                if flag and self.s.pause_on_standoff:
                     raise Paused(flag)
+                if flag:
+                    self.store.event("standoff", flag.removesuffix(": stopped") + ": going on", layer=i)
             if missing > self.s.missing_fraction_max * n:
                 why = (f"layer {i}: {missing} of {n} segments have no height (limit "
                        f"{self.s.missing_fraction_max:.0%}): check the camera and the daemon, then resume")

@@ -1,8 +1,15 @@
 """The published study's four cases against the calibrated twin: the character of the real runs
-and their figures (DESIGN.md section 6: OH final 10.55 mm, CC 1.18 mm, CH 0.57 mm)."""
+and their figures (DESIGN.md section 6: OH final 10.55 mm, CC 1.18 mm, CH 0.57 mm).
+
+The in-process loop (``--in-process``) is checked on the full tube; the real loop (the default:
+``arcloop build --cell twin`` per case, daemon + twin cell + supervisor) on a shortened part,
+against each case's build store read back independently with sqlite3.
+"""
 from __future__ import annotations
 
 import json
+import math
+import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -74,7 +81,7 @@ def test_real_figures(full):
 
 def test_paper_cases_command_writes_summary_and_plot(tmp_path):
     out = tmp_path / "pc"
-    assert main(["experiment", "paper-cases", "--out", str(out), "--layers", "12"]) == 0
+    assert main(["experiment", "paper-cases", "--in-process", "--out", str(out), "--layers", "12"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == set(CASES)
     for c, s in summary.items():
@@ -83,3 +90,92 @@ def test_paper_cases_command_writes_summary_and_plot(tmp_path):
     png = (out / "rmse_per_layer.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert main(["experiment", "paper-cases", "--out", str(out), "--cases", "XX"]) == 2
+    assert main(["experiment", "paper-cases", "--out", str(out), "--plant", "x.yaml"]) == 2   # real loop: no --plant
+    assert main(["experiment", "paper-cases", "--out", str(out), "--part", str(tmp_path / "none.yaml")]) == 2
+
+
+def _store_figures(db: Path) -> dict:
+    """Independent read of a build store: per completed layer, the RMS of its measured errors."""
+    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        meta = {k: json.loads(v) for k, v in con.execute("SELECT key, value FROM meta")}
+        done = [r[0] for r in con.execute("SELECT layer FROM layers WHERE state = 'complete' ORDER BY layer")]
+        rmse = []
+        for layer in done:
+            e = [r[0] for r in con.execute("SELECT error_mm FROM heights WHERE layer = ? AND error_mm IS NOT NULL",
+                                           (layer,))]
+            rmse.append(math.sqrt(sum(x * x for x in e) / len(e)))
+        rows = con.execute("SELECT layer, v_cmd, solver FROM layers WHERE state = 'complete' ORDER BY layer").fetchall()
+        nominal = {r[0]: json.loads(r[1]) for r in con.execute("SELECT layer, v_nom FROM plan_layers")}
+    finally:
+        con.close()
+    return {"meta": meta, "layers": done, "rmse": rmse, "solver": {r[0]: json.loads(r[2]) for r in rows},
+            "v_cmd": {r[0]: json.loads(r[1]) for r in rows}, "v_nom": nominal}
+
+
+def test_real_loop_four_cases_on_a_shortened_part(tmp_path):
+    """The default runs every case through `arcloop build --cell twin` (real daemon, twin cell, Zenoh, DX200)."""
+    out = tmp_path / "real"
+    layers = 4
+    assert main(["experiment", "paper-cases", "--out", str(out), "--layers", str(layers),
+                 "--time-scale", "150"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary) == list(CASES)
+    expect = {"OC": ("open", "cold"), "OH": ("open", "hot"), "CC": ("closed", "cold"), "CH": ("closed", "hot")}
+    for c, s in summary.items():
+        assert set(s) <= {"max_rmse_mm", "final_rmse_mm", "layers", "paused"}
+        assert {"max_rmse_mm", "final_rmse_mm", "layers"} <= set(s)
+        report = json.loads((out / c / "report.json").read_text())
+        store = _store_figures(out / c / "build.sqlite")
+        # the case is the build it says it is
+        assert store["meta"]["mode"] == expect[c][0] and expect[c][1] in store["meta"]["model_name"]
+        assert store["meta"]["options"]["layers"] == layers and store["meta"]["options"]["cell"] == "twin"
+        # summary.json = the case's report.json = its build store
+        assert s["layers"] == report["completed_layers"] == len(store["layers"])
+        assert s["final_rmse_mm"] == report["final_rmse_mm"]
+        assert s["max_rmse_mm"] == report["max_rmse_mm"]
+        assert s["final_rmse_mm"] == pytest.approx(store["rmse"][-1], rel=1e-12)
+        assert s["max_rmse_mm"] == pytest.approx(max(store["rmse"]), rel=1e-12)
+        if "paused" in s:     # a pause is recorded with the layers done so far
+            assert s["paused"] in report["pauses"] and s["layers"] < layers
+        else:
+            assert s["layers"] == layers and not report["pauses"]
+        assert 0 < s["final_rmse_mm"] < 5.0
+        # open loop sends the plan's nominal speeds; closed loop the daemon's solved ones after the first layer
+        for layer in store["layers"][1:]:
+            if expect[c][0] == "open":
+                assert store["v_cmd"][layer] == pytest.approx(store["v_nom"][layer])
+            else:
+                assert store["solver"][layer]["source"] in ("daemon speed service", "nominal (solver fallback)")
+        assert (out / c / "run" / "arcloopd.log").is_file()
+    png = (out / "rmse_per_layer.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    # a second run into the same folder would weld over the recorded builds: refused
+    assert main(["experiment", "paper-cases", "--out", str(out), "--layers", "2"]) == 2
+
+
+def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
+    """Exit 3 from a build (the stand-off limit of an open-loop case): the layers so far and the reason."""
+    import arcloop.build
+
+    reason = "layer 30: torch-to-work distance 25.3 mm is past the stand-off limit 25.0 mm"
+
+    class PausingBuild:
+        def __init__(self, opts, resume):
+            self.opts = opts
+
+        def run(self):
+            paused = self.opts.mode == "open" and self.opts.model == "cold"
+            rep = {"completed_layers": 3 if paused else 4, "max_rmse_mm": 2.5, "final_rmse_mm": 2.0,
+                   "layers": [], "pauses": [reason] if paused else []}
+            self.opts.out.mkdir(parents=True, exist_ok=True)
+            (self.opts.out / "report.json").write_text(json.dumps(rep))
+            return 3 if paused else 0
+
+    monkeypatch.setattr(arcloop.build, "Build", PausingBuild)
+    out = tmp_path / "p"
+    assert main(["experiment", "paper-cases", "--out", str(out), "--layers", "4"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["OC"] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, "layers": 3, "paused": reason}
+    for c in ("OH", "CC", "CH"):
+        assert summary[c] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, "layers": 4}

@@ -1,59 +1,128 @@
 """``arcloop experiment paper-cases --out DIR``: the published study's four cases against the twin.
 
-OC, OH, CC, CH on the 45 degree tube (open/closed loop x cold/hot model); writes
-``DIR/summary.json`` ({case: {max_rmse_mm, final_rmse_mm, layers}}) and
-``DIR/rmse_per_layer.png`` (per-layer RMS error of the four cases, real runs dashed).
+OC, OH, CC, CH on the 45 degree tube (open/closed loop x cold/hot model). By default each case is
+a real build, the same loop as ``arcloop build PART --cell twin`` (daemon, twin cell, supervisor
+over Zenoh and the DX200 protocols), in ``DIR/<case>/`` (build.sqlite, report.json, ...); with
+``--in-process`` the plant, planner and optimizer are driven directly (fast, no daemon). Writes
+``DIR/summary.json`` ({case: {max_rmse_mm, final_rmse_mm, layers}}, from each case's report.json
+in the real loop; a paused case also has "paused": the reason) and ``DIR/rmse_per_layer.png``
+(per-layer RMS error of the four cases, real runs dashed).
+
+Exit codes: 0 every case ran (a paused case counts: its layers so far are recorded), 1 a case
+failed, 2 bad input.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", choices=["paper-cases"], help="the experiment")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--layers", type=int, default=105, help="layers to build (default: 105, as the real runs)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the twin (default: 0)")
-    p.add_argument("--plant", default=None, help="plant parameters (default: config/twin/plant.yaml)")
+    p.add_argument("--out", required=True, help="output folder (one build folder per case in the real loop)")
+    p.add_argument("--part", default=None,
+                   help="the part YAML (default: config/parts/bent_tube_45_lab_seam.yaml, the 45 degree tube with "
+                        "the seam where the lab had it)")
+    p.add_argument("--layers", type=int, default=None,
+                   help="a shortened part: the first N layers (real loop: of the build, base layers included, as "
+                        "`arcloop build --layers`; --in-process: angled layers). Default: the whole part")
+    p.add_argument("--time-scale", type=float, default=100.0,
+                   help="real loop: controller seconds per wall second of the twin (default: 100)")
+    p.add_argument("--through-standoff", action="store_true",
+                   help="real loop: a layer past the stand-off limit is recorded and the build goes on (as the real "
+                        "open-loop run did) instead of pausing (default: pause, as `arcloop build` does)")
+    p.add_argument("--in-process", action="store_true",
+                   help="drive the plant, planner and optimizer in this process (no daemon, no camera; ~1 s a case)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the twin; case k uses seed + k (default: 0)")
+    p.add_argument("--plant", default=None, help="--in-process: plant parameters (default: config/twin/plant.yaml)")
     p.add_argument("--cases", default="OC,OH,CC,CH", help="comma-separated subset of OC,OH,CC,CH")
 
 
-def run(args: argparse.Namespace) -> int:
-    import numpy as np
+def _fmt(x: float | None, width: int) -> str:
+    return f"{x:{width}.2f}" if x is not None and math.isfinite(x) else f"{'-':>{width}s}"
 
-    from ..experiments import CASES, plot_rmse, run_case
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+
+    from ..experiments import CASES, default_part, planned_tube, plot_rmse, run_case, run_case_build
     from ..twin.calibrate import SHORT, per_layer_rmse, read_run
     from ..twin.plant import default_plant_params, load_plant_params, write_atomic
     from .twin import _default_data
 
-    if args.layers < 2:
-        print("arcloop experiment: error: --layers must be >= 2")
+    log = logging.getLogger("arcloop.experiments")
+    min_layers = 2
+    if args.layers is not None and args.layers < min_layers:
+        print(f"arcloop experiment: error: --layers must be >= {min_layers}")
+        return 2
+    if args.time_scale <= 0:
+        print("arcloop experiment: error: --time-scale must be > 0")
         return 2
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     bad = [c for c in cases if c not in CASES]
-    if bad:
+    if bad or not cases:
         print(f"arcloop experiment: error: --cases: unknown {bad}, expected some of {list(CASES)}")
         return 2
-    params = load_plant_params(args.plant) if args.plant else default_plant_params()
+    if args.plant and not args.in_process:
+        print("arcloop experiment: error: --plant applies to --in-process only (the twin cell of the real loop "
+              "uses config/twin/plant.yaml)")
+        return 2
+    part = Path(args.part) if args.part else default_part()
+    if not part.is_file():
+        print(f"arcloop experiment: error: --part: {part}: no such file")
+        return 2
     out = Path(args.out)
+    if not args.in_process:
+        taken = [c for c in cases if (out / c / "build.sqlite").exists()]
+        if taken:
+            print(f"arcloop experiment: error: {out} already holds builds of {taken}: choose a new --out")
+            return 2
     out.mkdir(parents=True, exist_ok=True)
-    results = {c: run_case(c, layers=args.layers, params=params, seed=args.seed + i) for i, c in enumerate(cases)}
+
+    if args.in_process:
+        params = load_plant_params(args.plant) if args.plant else default_plant_params()
+        plan = planned_tube(args.layers, part)
+        results = {c: run_case(c, layers=plan.layers, params=params, seed=args.seed + i, plan=plan)
+                   for i, c in enumerate(cases)}
+        label = "twin (in-process)"
+    else:
+        results = {}
+        for i, c in enumerate(cases):
+            log.info("case %s (%d of %d)", c, i + 1, len(cases))
+            results[c] = run_case_build(c, out / c, part=part, layers=args.layers, time_scale=args.time_scale,
+                                        seed=args.seed + i, pause_on_standoff=not args.through_standoff)
+        label = "twin (arcloop build)"
     summary = {c: r.summary() for c, r in results.items()}
     write_atomic(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+
     real = {}
     data = _default_data()
+    n_angled = max((r.rmse_mm.size for r in results.values()), default=0)
     for name, short in SHORT.items():
         f = data / f"{name}.csv"
         if f.is_file():
-            real[short] = per_layer_rmse(read_run(f).error)[: args.layers]
-    plot_rmse(results, out / "rmse_per_layer.png", real)
-    print(f"{'case':5s} {'max RMSE':>9s} {'final RMSE':>11s} {'layers':>7s} {'real final':>11s} {'flagged':>8s}")
+            real[short] = per_layer_rmse(read_run(f).error)[: max(n_angled, 1)]
+    plot_rmse(results, out / "rmse_per_layer.png", real, label=label)
+
+    print(f"{'case':5s} {'max RMSE':>9s} {'final RMSE':>11s} {'layers':>7s} {'real final':>11s}  note")
     for c, r in results.items():
         s = summary[c]
-        rf = f"{real[c][-1]:.2f}" if c in real and real[c].size == args.layers else "-"
-        print(f"{c:5s} {s['max_rmse_mm']:9.2f} {s['final_rmse_mm']:11.2f} {s['layers']:7d} {rf:>11s} "
-              f"{len(r.flagged_layers):8d}")
+        rf = real[c][-1] if c in real and real[c].size == r.rmse_mm.size else None
+        if args.in_process:
+            note = f"{len(r.flagged_layers)} layers past the stand-off limit" if r.flagged_layers else ""
+        else:
+            note = (f"paused: {s['paused']}" if "paused" in s else f"FAILED: {s['failed']}" if "failed" in s
+                    else "")
+            if r.standoff_layers:
+                note += f"{len(r.standoff_layers)} layers past the stand-off limit (first: {r.standoff_layers[0]})"
+            note += f"  [{r.out}]"
+        print(f"{c:5s} {_fmt(s['max_rmse_mm'], 9)} {_fmt(s['final_rmse_mm'], 11)} {s['layers']:7d} "
+              f"{_fmt(rf, 11)}  {note}")
     print(f"wrote {out / 'summary.json'} and {out / 'rmse_per_layer.png'}")
-    return 0 if np.all([np.isfinite(s["final_rmse_mm"]) for s in summary.values()]) else 1
+    if any("failed" in s for s in summary.values()):
+        return 1
+    ok = all(s["final_rmse_mm"] is not None and math.isfinite(s["final_rmse_mm"]) for s in summary.values()
+             if "paused" not in s)
+    return 0 if ok else 1
