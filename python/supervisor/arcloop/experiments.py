@@ -267,8 +267,8 @@ class BuildCaseResult:
 
 
 def run_case_build(case: str, out: str | Path, part: str | Path | None = None, layers: int | None = None,
-                   time_scale: float = 100.0, seed: int = 0, settings: CaseSettings | None = None,
-                   pause_on_standoff: bool = True) -> BuildCaseResult:
+                   time_scale: float = 20.0, seed: int = 0, settings: CaseSettings | None = None,
+                   pause_on_standoff: bool = True, missing_fraction_max: float = 0.25) -> BuildCaseResult:
     """Builds the part with one of the four cases through the real loop (``arcloop build --cell twin``).
 
     ``out`` must not hold a build yet. ``layers`` counts the build's layers as ``arcloop build
@@ -291,7 +291,7 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
     mode, model = CASE_MODES[case]
     opts = BuildOptions(part=str(part or default_part()), cell="twin", mode=mode, model=model, out=out,
                         layers=layers, beta=s.beta, v_min=s.v_min, v_max=s.v_max, time_scale=time_scale, seed=seed,
-                        pause_on_standoff=pause_on_standoff)
+                        pause_on_standoff=pause_on_standoff, missing_fraction_max=missing_fraction_max)
     paused = failed = None
     log.info("%s: arcloop build %s --cell twin --mode %s --model %s --out %s", case, opts.part, mode, model, out)
     try:

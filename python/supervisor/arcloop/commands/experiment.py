@@ -28,11 +28,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--layers", type=int, default=None,
                    help="a shortened part: the first N layers (real loop: of the build, base layers included, as "
                         "`arcloop build --layers`; --in-process: angled layers). Default: the whole part")
-    p.add_argument("--time-scale", type=float, default=100.0,
-                   help="real loop: controller seconds per wall second of the twin (default: 100)")
+    p.add_argument("--time-scale", type=float, default=20.0,
+                   help="real loop: controller seconds per wall second of the twin (default: 20, as `arcloop build`; "
+                        "the supervisor's time between layers is cooling time times this, see docs/twin.md)")
     p.add_argument("--through-standoff", action="store_true",
                    help="real loop: a layer past the stand-off limit is recorded and the build goes on (as the real "
                         "open-loop run did) instead of pausing (default: pause, as `arcloop build` does)")
+    p.add_argument("--missing-fraction-max", type=float, default=0.25,
+                   help="real loop: pause a case when more of a layer's segments than this have no height "
+                        "(default: 0.25, as `arcloop build`)")
     p.add_argument("--in-process", action="store_true",
                    help="drive the plant, planner and optimizer in this process (no daemon, no camera; ~1 s a case)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the twin; case k uses seed + k (default: 0)")
@@ -56,6 +60,9 @@ def run(args: argparse.Namespace) -> int:
     min_layers = 2
     if args.layers is not None and args.layers < min_layers:
         print(f"arcloop experiment: error: --layers must be >= {min_layers}")
+        return 2
+    if not 0.0 <= args.missing_fraction_max <= 1.0:
+        print("arcloop experiment: error: --missing-fraction-max must be within [0, 1]")
         return 2
     if args.time_scale <= 0:
         print("arcloop experiment: error: --time-scale must be > 0")
@@ -92,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
         for i, c in enumerate(cases):
             log.info("case %s (%d of %d)", c, i + 1, len(cases))
             results[c] = run_case_build(c, out / c, part=part, layers=args.layers, time_scale=args.time_scale,
-                                        seed=args.seed + i, pause_on_standoff=not args.through_standoff)
+                                        seed=args.seed + i, pause_on_standoff=not args.through_standoff,
+                                        missing_fraction_max=args.missing_fraction_max)
         label = "twin (arcloop build)"
     summary = {c: r.summary() for c, r in results.items()}
     write_atomic(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
@@ -106,20 +114,22 @@ def run(args: argparse.Namespace) -> int:
             real[short] = per_layer_rmse(read_run(f).error)[: max(n_angled, 1)]
     plot_rmse(results, out / "rmse_per_layer.png", real, label=label)
 
-    print(f"{'case':5s} {'max RMSE':>9s} {'final RMSE':>11s} {'layers':>7s} {'real final':>11s}  note")
+    # the real run's RMS error at the case's last angled layer (the real runs have 105)
+    print(f"{'case':5s} {'max RMSE':>9s} {'final RMSE':>11s} {'layers':>7s} {'real same layer':>16s}  note")
     for c, r in results.items():
         s = summary[c]
-        rf = real[c][-1] if c in real and real[c].size == r.rmse_mm.size else None
+        rf = real[c][min(r.rmse_mm.size, real[c].size) - 1] if c in real and r.rmse_mm.size else None
         if args.in_process:
             note = f"{len(r.flagged_layers)} layers past the stand-off limit" if r.flagged_layers else ""
         else:
-            note = (f"paused: {s['paused']}" if "paused" in s else f"FAILED: {s['failed']}" if "failed" in s
-                    else "")
+            notes = [f"paused: {s['paused']}" if "paused" in s else f"FAILED: {s['failed']}" if "failed" in s
+                     else ""]
             if r.standoff_layers:
-                note += f"{len(r.standoff_layers)} layers past the stand-off limit (first: {r.standoff_layers[0]})"
-            note += f"  [{r.out}]"
+                notes.append(f"{len(r.standoff_layers)} layers past the stand-off limit (first: build layer "
+                             f"{r.standoff_layers[0]})")
+            note = "; ".join(n for n in notes if n) + f"  [{r.out}]"
         print(f"{c:5s} {_fmt(s['max_rmse_mm'], 9)} {_fmt(s['final_rmse_mm'], 11)} {s['layers']:7d} "
-              f"{_fmt(rf, 11)}  {note}")
+              f"{_fmt(rf, 16)}  {note}")
     print(f"wrote {out / 'summary.json'} and {out / 'rmse_per_layer.png'}")
     if any("failed" in s for s in summary.values()):
         return 1
