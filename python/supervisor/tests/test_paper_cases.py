@@ -179,3 +179,45 @@ def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
     assert summary["OC"] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, "layers": 3, "paused": reason}
     for c in ("OH", "CC", "CH"):
         assert summary[c] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, "layers": 4}
+
+
+@pytest.mark.parametrize("pause", [True, False])
+def test_standoff_pauses_or_is_recorded(tmp_path, pause):
+    """The sequencer's stand-off rule: pause (default), or with pause_on_standoff=False a 'standoff' event
+    and the build goes on (what `paper-cases --through-standoff` asks of `arcloop build`)."""
+    from types import SimpleNamespace
+
+    from arcloop.build_store import BuildStore
+    from arcloop.sequencer import LoopSettings, Paused, Sequencer
+
+    n, layers = 5, 4
+    store = BuildStore.create(tmp_path / "build.sqlite", {"mode": "open"})
+    h_d = np.outer(np.arange(1, layers + 1), np.full(n, 1.5))
+    store.save_plan(h_d, np.full((layers, n), 1.5), np.full((layers, n), 7.0), np.ones(layers, int))
+    plan = SimpleNamespace(layers=layers, layer=lambda i: {"h_d": h_d[i], "dh_nom": np.full(n, 1.5),
+                                                           "v_nom": np.full(n, 7.0), "direction": 1})
+    controller = SimpleNamespace(upload=lambda files: None, run_job=lambda name, timeout_s: None)
+    daemon = SimpleNamespace(alive=lambda: True, begin_layer=lambda msg: None,
+                             heights=lambda i, timeout: {"height_mm": (h_d[i] - 2.0).tolist(), "count": [5] * n})
+    flagged = {1, 2}
+    twin = SimpleNamespace(part_state=lambda: b"", standoff_flag=lambda i: (
+        f"layer {i}: torch-to-work distance 26.0 mm is past the stand-off limit 25.0 mm: stopped" if i in flagged
+        else None))
+
+    def write_job(i, pl, v):
+        return SimpleNamespace(main=f"P_L{i:03d}", files={f"P_L{i:03d}.JBI": "x"}, segment_lines=[])
+
+    settings = LoopSettings(mode="open", a=-0.37, b=1.215, v_min=3.0, v_max=17.0, pause_on_standoff=pause)
+    seq = Sequencer(store, plan, controller, daemon, settings, write_job, twin=twin)
+    if pause:
+        with pytest.raises(Paused, match="stand-off"):
+            seq.run()
+        assert [r.layer for r in store.layers() if r.state == "complete"] == [0, 1]   # the flagged layer is kept
+        assert [e["layer"] for e in store.events("pause")] == [1] and not store.events("standoff")
+    else:
+        assert seq.run() == "complete"
+        assert all(r.state == "complete" for r in store.layers())
+        ev = store.events("standoff")
+        assert [e["layer"] for e in ev] == sorted(flagged) and all(e["message"].endswith("going on") for e in ev)
+        assert not store.events("pause")
+    store.close()
