@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.in_process:
         params = load_plant_params(args.plant) if args.plant else default_plant_params()
-        plan = planned_tube(args.layers, part)
+        plan = planned_tube(105 if args.layers is None else args.layers, part)   # default: as the real runs
         results = {c: run_case(c, layers=plan.layers, params=params, seed=args.seed + i, plan=plan)
                    for i, c in enumerate(cases)}
         label = "twin (in-process)"
