@@ -231,10 +231,30 @@ void LayerMonitor::RecordLatency(int stage, double seconds) {
                                                                             std::memory_order_relaxed);
 }
 
-void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
+bool LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
+  if (layer != nullptr) {
+    // The frame may be newer than the last joint state (the stream and the camera travel apart):
+    // wait for the stream, bounded, rather than hold stale joints.
+    CellJoints q;
+    const double t = frame.t_s + options_.timestamp_offset_s;
+    if (joints_.Interpolate(t, &q, options_.max_joint_gap_s, options_.max_joint_hold_s) ==
+        JointInterpolationStatus::kTooNew) {
+      const double now = SteadySeconds();
+      if (waiting_since_ == 0.0) waiting_since_ = now;
+      if (now - waiting_since_ < options_.max_joint_wait_s) return false;
+    }
+    if (waiting_since_ != 0.0) frames_waited_.fetch_add(1, std::memory_order_relaxed);
+    waiting_since_ = 0.0;
+  }
   const double t0 = SteadySeconds();
   RecordLatency(0, t0 - frame.arrival_s);
   const cv::Mat* image = &frame.image;
+  if ((options_.bit_depth == 16) != (frame.image.depth() == CV_16U)) {
+    // A misconfigured camera (8-bit display stream where raw counts were expected, or the
+    // reverse): the thresholds would be wrong, so the frame is not used, and it shows in stats.
+    frames_wrong_depth_.fetch_add(1, std::memory_order_relaxed);
+    return true;
+  }
   if (options_.rotation_deg != 0) {
     // Undo the source's clockwise rotation (the buffer is reused frame to frame).
     const int code = options_.rotation_deg == 90    ? cv::ROTATE_90_COUNTERCLOCKWISE
@@ -259,12 +279,13 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
     obs.status = 1;
     if (layer != nullptr) {
       obs.layer = layer->layer;
-      const int line = JobLineAt(frame.t_s);
+      const double t_exposure = frame.t_s + options_.timestamp_offset_s;
+      const int line = JobLineAt(t_exposure);
       const int seg = (line >= 0 && line < static_cast<int>(layer->segment_of_line.size()))
                           ? layer->segment_of_line[line]
                           : -1;
       HeightObservation h;
-      const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), frame.t_s, joints_,
+      const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), t_exposure, joints_,
                                                            LayerFlattening{}, &h, options_.max_joint_gap_s,
                                                            options_.max_joint_hold_s);
       if (hs == HeightStatus::kNoJointState) no_joints_.fetch_add(1, std::memory_order_relaxed);
@@ -297,6 +318,7 @@ void LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
       observations_dropped_.fetch_add(1, std::memory_order_relaxed);
     }
   }
+  return true;
 }
 
 void LayerMonitor::FrameLoop() {
@@ -325,7 +347,10 @@ void LayerMonitor::FrameLoop() {
       }
     }
     if (f == nullptr) continue;
-    ProcessFrame(*f, active_.get());
+    if (!ProcessFrame(*f, active_.get())) {
+      std::this_thread::sleep_for(std::chrono::microseconds(500));
+      continue;  // the same frame again, once the state stream has caught up
+    }
     queue_.Release();
     if (options_.publish_observations) publish_cv_.notify_all();
   }
@@ -414,6 +439,8 @@ nlohmann::json LayerMonitor::Stats() const {
           {"no_segment", no_segment_.load()},
           {"no_joint_state", no_joints_.load()},
           {"frames_between_layers", frames_between_layers_.load()},
+          {"frames_wrong_depth", frames_wrong_depth_.load()},
+          {"frames_waited_for_joints", frames_waited_.load()},
           {"observations_dropped", observations_dropped_.load()},
           {"layers_finished", layers_finished_.load()},
           {"joint_states", joints_.pushed()},

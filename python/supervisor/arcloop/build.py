@@ -7,10 +7,8 @@ controller and an already running daemon. Every process started here dies with t
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import logging
-import signal
 import subprocess
 import sys
 import time
@@ -26,23 +24,17 @@ from .build_store import BuildStore
 from .bus import Keys, open_session
 from .config import CellConfig, load_cell_config
 from .daemon_link import DaemonLink
-from .daemon_process import DaemonProcess
+from .daemon_process import DaemonProcess, die_with_parent
 from .netutil import free_tcp_port, free_udp_port
 from .paths import CONFIG_DIR, repo_path
-from .report import atomic_write_bytes, write_report
+from .atomic import write_bytes as atomic_write_bytes
+from .report import write_report
 from .sequencer import LoopSettings, Paused, ProgressBar, Sequencer
 
 log = logging.getLogger("arcloop.build")
 
 MODELS = {"cold": CONFIG_DIR / "process" / "er4043_160ipm_cold.yaml",
           "hot": CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml"}
-
-
-def _die_with_parent() -> None:  # runs in the child before exec
-    try:
-        ctypes.CDLL("libc.so.6").prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
 
 
 @dataclass
@@ -118,7 +110,9 @@ class TwinLink:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
             errors.append(reply.err.payload.to_bytes().decode(errors="replace"))
-        raise RuntimeError(f"the twin did not answer {key}: {'; '.join(errors) or 'no reply'}")
+        # The daemon is the cell's router: when it is gone the twin cannot be reached either.
+        raise Paused(f"the twin did not answer {key} ({'; '.join(errors) or 'no reply'}): "
+                     f"is the daemon (the cell's Zenoh router) gone?")
 
     def part_state(self) -> bytes:
         return self._get(f"{self.keys.root}/twin/state")
@@ -180,7 +174,8 @@ class Build:
             cmd += ["--state", str(state_file)]
         self.twin_log = open(run / "twin.log", "a")
         self.twin_proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                          stderr=self.twin_log, text=True, preexec_fn=_die_with_parent)
+                                          stderr=self.twin_log, text=True, preexec_fn=die_with_parent,
+                                          start_new_session=True)
         line = self.twin_proc.stdout.readline()
         if not line:
             raise RuntimeError(f"the twin cell did not start (see {run / 'twin.log'})")
@@ -202,6 +197,12 @@ class Build:
         return cfg, None
 
     def stop_cell(self) -> None:
+        for d in getattr(self, "_decls", []):
+            try:
+                d.undeclare()
+            except Exception:
+                pass
+        self._decls = []
         try:
             if getattr(self, "client", None):
                 self.client.close()
@@ -270,6 +271,10 @@ class Build:
             else:
                 cfg, twin = self._join_real_cell()
             keys = Keys(cfg.cell)
+            # The supervisor is visible on the cell: a liveliness token and build/status per layer.
+            self._decls = [self.session.liveliness().declare_token(keys.alive("supervisor"))]
+            status_pub = self.session.declare_publisher(keys.build_status)
+            self._decls.append(status_pub)
             daemon = DaemonLink(self.session, keys)
             if not daemon.wait_alive(20.0):
                 raise Paused(f"no daemon on {keys.alive('daemon')}: start arcloopd for cell {cfg.cell}")
@@ -297,8 +302,16 @@ class Build:
                 if bool(plan.is_base[i]):
                     self._calibrate_offset(store, plan, i)
 
+            bar = ProgressBar(layers.layers)
+
+            def progress(outcome, end: int) -> None:
+                bar(outcome, end)
+                status_pub.put(json.dumps({"layer": outcome.layer, "planned_layers": layers.layers,
+                                           "rmse_mm": outcome.rmse_mm, "missing_segments": outcome.missing,
+                                           "layer_wall_s": outcome.wall_s, "eta_s": bar.eta_s, "mode": o.mode}))
+
             seq = Sequencer(store, layers, ControllerLink(self.client), daemon, settings, write_job, twin=twin,
-                            progress=ProgressBar(layers.layers), on_layer_done=after_layer)
+                            progress=progress, on_layer_done=after_layer)
             try:
                 outcome = seq.run()
             finally:

@@ -267,7 +267,7 @@ class BuildCaseResult:
 
 
 def run_case_build(case: str, out: str | Path, part: str | Path | None = None, layers: int | None = None,
-                   time_scale: float = 20.0, seed: int = 0, settings: CaseSettings | None = None,
+                   time_scale: float = 100.0, seed: int = 0, settings: CaseSettings | None = None,
                    pause_on_standoff: bool = True, missing_fraction_max: float = 0.25) -> BuildCaseResult:
     """Builds the part with one of the four cases through the real loop (``arcloop build --cell twin``).
 
@@ -336,7 +336,7 @@ def plot_rmse(results: dict[str, CaseResult | BuildCaseResult], path, real: dict
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .twin.plant import write_atomic
+    from .atomic import write_bytes as write_atomic
     import io
 
     colors = {"OC": "tab:blue", "OH": "tab:orange", "CC": "tab:green", "CH": "tab:red"}

@@ -8,32 +8,15 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .atomic import write_bytes as atomic_write_bytes
 from .build_store import BuildStore
 
 log = logging.getLogger("arcloop.report")
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Temp file in the same folder, fsync, rename: never a half-written file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def layer_errors(store: BuildStore) -> dict[str, Any]:
@@ -166,9 +149,9 @@ def _plots(store: BuildStore, summary: dict[str, Any], out: Path) -> list[str]:
     if radius is not None and radius.size == h_d.shape[1]:
         for k, name in ((int(np.argmin(radius)), "inner"), (int(np.argmax(radius)), "outer")):
             r = radius[k]
-            for hh, style, lab in ((h_d[:, k], "-", "planned"), (h[:, k], "o", "as built")):
+            for hh, style, lab in ((h[:, k], "o", "as built"), (h_d[:, k], "k--", "planned")):
                 phi = hh / r
-                ax.plot(r * np.cos(phi), r * np.sin(phi), style, ms=2, label=f"{name} wall, {lab}")
+                ax.plot(r * np.cos(phi), r * np.sin(phi), style, ms=3, lw=1, label=f"{name} wall, {lab}")
         ax.set_aspect("equal")
         ax.set_xlabel("distance from the rotation axis (mm)")
         ax.set_ylabel("height swept about the axis (mm)")

@@ -28,9 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--layers", type=int, default=None,
                    help="a shortened part: the first N layers (real loop: of the build, base layers included, as "
                         "`arcloop build --layers`; --in-process: angled layers). Default: the whole part")
-    p.add_argument("--time-scale", type=float, default=20.0,
-                   help="real loop: controller seconds per wall second of the twin (default: 20, as `arcloop build`; "
-                        "the supervisor's time between layers is cooling time times this, see docs/twin.md)")
+    p.add_argument("--time-scale", type=float, default=100.0,
+                   help="real loop: controller seconds per wall second of the twin (default: 100, as `arcloop demo`)")
     p.add_argument("--through-standoff", action="store_true",
                    help="real loop: a layer past the stand-off limit is recorded and the build goes on (as the real "
                         "open-loop run did) instead of pausing (default: pause, as `arcloop build` does)")

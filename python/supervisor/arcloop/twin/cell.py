@@ -18,7 +18,6 @@ answers JSON (layers deposited, hotness, stand-off flags).
 """
 from __future__ import annotations
 
-import io
 import json
 import logging
 import math
@@ -34,9 +33,9 @@ import numpy as np
 
 from ..bus import Keys
 from ..config import CellConfig
-from ..inform import parse_job
 from ..paths import repo_path
 from .dx200_emulator import ArcEvent, Dx200Emulator
+from .calibrate import INTERLAYER_S
 from .plant import Plant, PlantParams
 from .renderer import Renderer, RendererConfig, Scene
 
@@ -63,7 +62,7 @@ def polar_height(p_P: np.ndarray, axis_point: np.ndarray, theta: float, base: fl
 @dataclass
 class TwinSettings:
     time_scale: float = 20.0        # controller seconds per wall second
-    fps: float = 15.0               # camera frames per controller second
+    fps: float = 30.0               # camera frames per controller second
     arc_offset_mm: float = 1.5      # the arc's bright centre above the surface (removed by calibration)
     seed: int = 0
     render_idle: bool = False       # render frames while no job runs (a real camera always streams)
@@ -99,6 +98,9 @@ class TwinCell:
         self.camera_q = self._camera_joints()
         self.emu = Dx200Emulator(host="127.0.0.1", state_to=state_to, time_scale=settings.time_scale)
         self.emu.robot2_q = self.camera_q[0].copy()
+        # Controller time stands still between jobs: the part cools by the arc-off time of the jobs
+        # themselves, at least INTERLAYER_S (the torch return the plant was calibrated with).
+        self.emu.idle_clock = False
         self.emu.on_arc(self._on_arc)
         self.renderer = Renderer(RendererConfig(width=cam.width, height=cam.height, fps=settings.fps),
                                  projector=self._project, seed=settings.seed)
@@ -216,7 +218,7 @@ class TwinCell:
         direction = int(plan.directions[layer])
         with self._lock:
             if self._last_arc_off is not None:
-                self.plant.cool(max(0.0, ev.time_s - self._last_arc_off))
+                self.plant.cool(max(INTERLAYER_S, ev.time_s - self._last_arc_off))
             if bool(plan.is_base[layer]):
                 # The base layer is welded at its own (higher) feed rate: its thickness is the plan's.
                 self.plant.set_surface(np.full(n, float(plan.h_d[layer].mean())) +
