@@ -42,6 +42,7 @@ class LoopSettings:
     missing_fraction_max: float = 0.25   # pause when more of a layer's segments have no height
     job_timeout_s: float = 600.0   # wall time allowed for one layer job
     heights_timeout_s: float = 30.0
+    pause_on_standoff: bool = True     # False: record a "standoff" event and go on (as the real open-loop run did)
 
 
 class Controller(Protocol):
@@ -169,8 +170,10 @@ class Sequencer:
             missing = int(np.sum(~np.isfinite(h)))
             if self.twin is not None:
                 flag = self.twin.standoff_flag(i)
-                if flag:
+                if flag and self.s.pause_on_standoff:
                     raise Paused(flag)
+                if flag:
+                    self.store.event("standoff", flag.removesuffix(": stopped") + ": going on", layer=i)
             if resumed_welded and missing:
                 # The build stopped between the weld and its heights: the layer is on the part and is
                 # not welded again; its heights died with the old daemon.
