@@ -101,6 +101,17 @@ def test_closed_loop_build_against_the_twin(tmp_path):
     assert jobs == 5
     assert all(t[0].startswith("/JOB\r\n") and t[0].rstrip().endswith("END") for t in texts)
     assert _twin_layers(db) == 5
+    # The whole measurement chain (rendered frame -> flame -> kinematics -> ray vs torch axis ->
+    # flattened height -> segment) against the twin's ground truth, the surface it deposited: what
+    # is left is the camera measurement noise the plant adds (about 0.3 mm), no bias.
+    with sqlite3.connect(db) as c:
+        state = c.execute("SELECT state FROM twin_state ORDER BY layer DESC LIMIT 1").fetchone()[0]
+        measured = c.execute("SELECT layer, segment, height_mm FROM heights WHERE layer >= 1").fetchall()
+    with np.load(io.BytesIO(state)) as z:
+        truth = z["history"]
+    d = np.array([h - truth[layer, seg] for layer, seg, h in measured if h is not None])
+    assert d.size >= 150
+    assert abs(d.mean()) < 0.3 and d.std() < 0.7, (d.mean(), d.std())
 
     report = json.loads((out / "report.json").read_text())
     assert report["planned_layers"] == 5 and report["jobs_sent"] == 5 and report["frames_processed"] > 500

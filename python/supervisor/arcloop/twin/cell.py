@@ -50,15 +50,6 @@ def layer_of_job(name: str) -> int | None:
     return int(m.group(1)) if m else None
 
 
-def polar_height(p_P: np.ndarray, axis_point: np.ndarray, theta: float, base: float) -> float:
-    """The planner's flattened height of a part-frame point (see Plan.flatten_height)."""
-    d = p_P - axis_point
-    x, z = d[0], d[2]
-    if theta == 0.0 or z < 0:
-        return float(p_P[2])
-    return float(base + math.hypot(x, z) * math.atan2(z, x) * (math.sin(theta) / theta))
-
-
 @dataclass
 class TwinSettings:
     time_scale: float = 20.0        # controller seconds per wall second
@@ -164,13 +155,10 @@ class TwinCell:
         """The point on the torch axis whose flattened height is `height` (Newton on the axis)."""
         p_T, z_T = X_WT[:3, 3], X_WT[:3, 2]
         X_PW = np.linalg.inv(X_WP)
-        theta = float(self.plan.layer_angle_rad)
-        axis = np.asarray(self.plan.axis_point_P, float)
-        base = float(self.plan.base_thickness_mm)
 
         def f(s: float) -> float:
             p = X_PW @ np.append(p_T + s * z_T, 1.0)
-            return polar_height(p[:3], axis, theta, base) - height
+            return float(self.plan.flatten_height(p[:3])) - height  # the planner's convention
 
         s = 0.0
         for _ in range(8):
