@@ -29,6 +29,14 @@ def _build(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
                           timeout=timeout)
 
 
+def _start_build(out: Path, layers: int, capture: bool) -> subprocess.Popen:
+    """A closed-loop twin build of the first `layers` layers, running in the background."""
+    pipe = subprocess.PIPE if capture else subprocess.DEVNULL
+    return subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode", "closed",
+                             "--out", str(out), "--layers", str(layers), "--time-scale", "100"],
+                            stdout=pipe, stderr=pipe, text=True)
+
+
 def _children_of(out: Path) -> list[str]:
     """Processes (the daemon, the twin) still running with this build folder on their command line."""
     r = subprocess.run(["pgrep", "-af", str(out)], capture_output=True, text=True)
@@ -130,9 +138,7 @@ def test_closed_loop_build_against_the_twin(tmp_path):
 def test_killed_supervisor_resumes_and_every_layer_is_built_once(tmp_path):
     out = tmp_path / "build"
     db = out / "build.sqlite"
-    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode",
-                             "closed", "--out", str(out), "--layers", "7", "--time-scale", "100"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = _start_build(out, 7, capture=False)
     try:
         done = _wait_complete(db, 3)
         assert done >= 3, "the build did not get to layer 3"
@@ -178,9 +184,7 @@ def test_refuses_a_second_build_in_the_same_folder_and_bad_arguments(tmp_path):
 def test_build_pauses_when_the_daemon_dies(tmp_path):
     out = tmp_path / "build"
     db = out / "build.sqlite"
-    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode",
-                             "closed", "--out", str(out), "--layers", "12", "--time-scale", "100"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _start_build(out, 12, capture=True)
     try:
         done = _wait_complete(db, 2)
         daemons = [ln.split()[0] for ln in _children_of(out) if "arcloopd" in ln]
@@ -210,9 +214,7 @@ def test_build_pauses_when_the_daemon_dies(tmp_path):
 def test_ctrl_c_stops_at_a_layer_boundary_with_everything_saved(tmp_path):
     out = tmp_path / "build"
     db = out / "build.sqlite"
-    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode",
-                             "closed", "--out", str(out), "--layers", "30", "--time-scale", "100"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _start_build(out, 30, capture=True)
     try:
         done = _wait_complete(db, 2)
         proc.send_signal(signal.SIGINT)
