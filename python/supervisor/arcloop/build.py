@@ -67,10 +67,7 @@ class PlanLayers:
 
     def layer(self, i: int) -> dict:
         p = self.plan
-        try:
-            offset = float(self.store.meta("height_offset_mm"))
-        except KeyError:
-            offset = 0.0
+        offset = float(self.store.meta("height_offset_mm", 0.0))
         return {"h_d": p.h_d[i], "dh_nom": p.dh_nom[i], "v_nom": p.v_nom[i], "direction": int(p.directions[i]),
                 "is_base": bool(p.is_base[i]),
                 "geometry": {"axis_point_mm": np.asarray(p.axis_point_P, float).tolist(),
@@ -137,7 +134,6 @@ class Build:
     def __init__(self, opts: BuildOptions, resume: bool) -> None:
         self.opts = opts
         self.resume = resume
-        self.procs: list[Any] = []
         self.session = None
         self.daemon_proc: DaemonProcess | None = None
         self.twin_proc: subprocess.Popen | None = None
@@ -226,7 +222,7 @@ class Build:
         from .inform.from_plan import layer_job_from_plan
         from .inform.writer import JobWriteError, write_layer_job
         from .planner import Plan, load_part, plan_part
-        from .process import load_process
+        from .process import ProcessConfig, load_process
 
         o = self.opts
         out = o.out
@@ -261,8 +257,7 @@ class Build:
                          np.asarray(plan.axis_point_P)[2])
             store.set_meta("segment_radius_mm", r.tolist())
             store.event("start", f"build of {plan.part_name} ({o.mode} loop, {process.name})")
-        process = schema.from_mapping(__import__("arcloop.process", fromlist=["ProcessConfig"]).ProcessConfig,
-                                      store.meta("process"), "<build store>")
+        process = schema.from_mapping(ProcessConfig, store.meta("process"), "<build store>")
         t_start = time.monotonic()
         twin_state = store.twin_state()
         try:
@@ -315,11 +310,11 @@ class Build:
             try:
                 outcome = seq.run()
             finally:
-                store.set_meta("wall_s", float(self._meta(store, "wall_s", 0.0)) + time.monotonic() - t_start)
+                store.set_meta("wall_s", float(store.meta("wall_s", 0.0)) + time.monotonic() - t_start)
                 try:
                     st = daemon.status()
                     store.set_meta("frames_processed", int(st.get("measurement", {}).get("frames_processed", 0))
-                                   + int(self._meta(store, "frames_processed", 0)))
+                                   + int(store.meta("frames_processed", 0)))
                     store.set_meta("daemon_stats", st.get("measurement"))
                 except Exception as e:  # the daemon may be the reason we stop
                     log.warning("no final daemon statistics: %s", e)
@@ -350,21 +345,6 @@ class Build:
                           "max_rmse_mm": summary["max_rmse_mm"], "jobs_sent": summary["jobs_sent"],
                           "speedup_over_real_time": summary.get("speedup_over_real_time")}))
         return 0 if outcome in ("complete", "stopped") else 1
-
-    @staticmethod
-    def _has(store: BuildStore, key: str) -> bool:
-        try:
-            store.meta(key)
-            return True
-        except KeyError:
-            return False
-
-    @staticmethod
-    def _meta(store: BuildStore, key: str, default: Any) -> Any:
-        try:
-            return store.meta(key)
-        except KeyError:
-            return default
 
     @staticmethod
     def _calibrate_offset(store: BuildStore, plan: Any, i: int) -> None:

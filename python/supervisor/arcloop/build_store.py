@@ -45,6 +45,9 @@ CREATE TABLE IF NOT EXISTS twin_state (layer INTEGER PRIMARY KEY, state BLOB NOT
 """
 
 
+_REQUIRED = object()
+
+
 class StoreError(RuntimeError):
     pass
 
@@ -138,10 +141,13 @@ class BuildStore:
         return BuildStore._Tx(self._db)
 
     # ---- meta and plan -----------------------------------------------------------
-    def meta(self, key: str) -> Any:
+    def meta(self, key: str, default: Any = _REQUIRED) -> Any:
+        """A meta value; KeyError when absent unless a default is given."""
         row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         if row is None:
-            raise KeyError(key)
+            if default is _REQUIRED:
+                raise KeyError(key)
+            return default
         return json.loads(row[0])
 
     def set_meta(self, key: str, value: Any) -> None:

@@ -40,8 +40,8 @@ def _finite_or_none(x: float) -> float | None:
     return float(x) if x is not None and math.isfinite(x) else None
 
 
-def summarize(store: BuildStore) -> dict[str, Any]:
-    data = layer_errors(store)
+def summarize(store: BuildStore, data: dict[str, Any] | None = None) -> dict[str, Any]:
+    data = data if data is not None else layer_errors(store)
     layers = []
     for i, e, v in zip(data["index"], data["e"], data["v"]):
         good = e[np.isfinite(e)]
@@ -55,35 +55,29 @@ def summarize(store: BuildStore) -> dict[str, Any]:
         })
     rmses = [entry["rmse_mm"] for entry in layers if entry["rmse_mm"] is not None]
 
-    def meta(key: str, default: Any = None) -> Any:
-        try:
-            return store.meta(key)
-        except KeyError:
-            return default
-
+    meta = store.meta
     return {
         "planned_layers": store.planned_layers(),
         "completed_layers": len(layers),
-        "mode": meta("mode"),
-        "model": meta("model_name"),
+        "mode": meta("mode", None),
+        "model": meta("model_name", None),
         "layers": layers,
         "max_rmse_mm": max(rmses) if rmses else None,
         "final_rmse_mm": rmses[-1] if rmses else None,
         "wall_s": meta("wall_s", 0.0),
         "frames_processed": meta("frames_processed", 0),
         "jobs_sent": sum(1 for ev in store.events("job_sent")),
-        "speedup_over_real_time": meta("speedup_over_real_time"),
+        "speedup_over_real_time": meta("speedup_over_real_time", None),
         "pauses": [ev["message"] for ev in store.events("pause")],
     }
 
 
-def _plots(store: BuildStore, summary: dict[str, Any], out: Path) -> list[str]:
+def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out: Path) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    data = layer_errors(store)
     written = []
     if not data["index"]:
         return written
@@ -139,10 +133,8 @@ def _plots(store: BuildStore, summary: dict[str, Any], out: Path) -> list[str]:
 
     # 4. the part as built against as planned: side view of the two extreme segments,
     # each height swept about the rotation axis at its radius (angled layers).
-    try:
-        radius = np.asarray(store.meta("segment_radius_mm"), float)
-    except KeyError:
-        radius = None
+    r = store.meta("segment_radius_mm", None)
+    radius = None if r is None else np.asarray(r, float)
     h_d = np.vstack(data["h_d"])
     h = np.vstack(data["h"])
     fig, ax = plt.subplots(figsize=(6, 6))
@@ -171,8 +163,9 @@ def _plots(store: BuildStore, summary: dict[str, Any], out: Path) -> list[str]:
 def write_report(build_dir: str | Path, plots: bool = True) -> dict[str, Any]:
     build_dir = Path(build_dir)
     with BuildStore.open(build_dir / "build.sqlite") as store:
-        summary = summarize(store)
+        data = layer_errors(store)
+        summary = summarize(store, data)
         if plots:
-            summary["plots"] = _plots(store, summary, build_dir)
+            summary["plots"] = _plots(store, data, summary, build_dir)
     atomic_write_bytes(build_dir / "report.json", json.dumps(summary, indent=2).encode())
     return summary

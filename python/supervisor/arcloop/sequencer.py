@@ -152,7 +152,8 @@ class Sequencer:
             self.store.mark_welded(i, state)
             rec = self.store.layer(i)
             just_welded = True
-        resumed_welded = rec.state == "welded" and rec.completed_at is None and not just_welded
+        # welded before a restart: its heights may have died with the old daemon
+        resumed_welded = rec.state == "welded" and not just_welded
         if rec.state == "welded":
             msg = self.daemon.heights(i, self.s.heights_timeout_s if not resumed_welded else 2.0)
             n = len(pl["h_d"])

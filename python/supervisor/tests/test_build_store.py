@@ -39,6 +39,9 @@ def test_layers_go_through_states_and_resume_point(tmp_path):
     assert np.isnan(h["height_mm"][1]) and h["count"].tolist() == [5, 0, 6, 7]
     assert store.twin_state() == (0, b"state0")
     assert store.meta("mode") == "closed"
+    assert store.meta("not_there", 7) == 7 and store.meta("not_there", None) is None
+    with pytest.raises(KeyError):
+        store.meta("not_there")
     np.testing.assert_allclose(store.plan_layer(2)["h_d"], np.full(4, 4.8))
 
 
