@@ -10,7 +10,7 @@
 #include <stdexcept>
 #include <vector>
 
-#include "state_receiver.h"
+#include "steady_clock.h"
 
 namespace arcloop::daemon {
 namespace {

@@ -3,7 +3,7 @@
 #include <chrono>
 
 #include "arcloop/throw.h"
-#include "state_receiver.h"
+#include "steady_clock.h"
 
 namespace arcloop::daemon {
 

@@ -7,7 +7,7 @@
 
 #include "arcloop/log.h"
 #include "arcloop/throw.h"
-#include "state_receiver.h"
+#include "steady_clock.h"
 
 namespace arcloop::daemon {
 

@@ -13,10 +13,6 @@
 
 namespace arcloop::daemon {
 
-double SteadySeconds() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
 StateReceiver::StateReceiver(const std::string& host, int port, Sink sink) : sink_(std::move(sink)) {
   fd_ = ::socket(AF_INET, SOCK_DGRAM, 0);
   if (fd_ < 0) throw std::runtime_error(std::string("state stream: socket: ") + std::strerror(errno));

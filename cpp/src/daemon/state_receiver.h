@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "arcloop/dx200_state.h"
+#include "steady_clock.h"
 
 namespace arcloop::daemon {
 
@@ -40,8 +41,5 @@ class StateReceiver {
   std::atomic<long> bad_packets_{0};
   std::thread thread_;
 };
-
-/// Seconds on the steady clock (the daemon's host time base).
-double SteadySeconds();
 
 }  // namespace arcloop::daemon

@@ -88,7 +88,7 @@ class TwinCell:
         self.X_SP = np.linalg.inv(X_WS0) @ np.asarray(plan.X_WP[0], float)
         self.camera_q = self._camera_joints()
         self.emu = Dx200Emulator(host="127.0.0.1", state_to=state_to, time_scale=settings.time_scale)
-        self.emu.robot2_q = self.camera_q[0].copy()
+        self.emu.set_robot2(self.camera_q[0])
         # Controller time stands still between jobs: the part cools by the arc-off time of the jobs
         # themselves, at least INTERLAYER_S (the torch return the plant was calibrated with).
         self.emu.idle_clock = False
@@ -185,7 +185,7 @@ class TwinCell:
         if layer is None or not (0 <= layer < plan.n_layers):
             log.warning("arc on in job %s: not a layer job of this plan; nothing deposited", ev.job)
             return
-        job = self.emu._load_job(ev.job)  # the job as uploaded and validated by the controller
+        job = self.emu.job(ev.job)  # the job as uploaded and validated by the controller
         pi, si = plan.traversal(layer)
         speeds, lines = [], []
         seen_arcon = False
@@ -222,19 +222,15 @@ class TwinCell:
             self._line_to_segment = {line: int(si[k]) for k, line in enumerate(lines)}
             self._layer = layer
         # The camera robot looks at this layer (a real cell moves it with its own job between layers).
-        self.emu.robot2_q = self.camera_q[layer].copy()
+        self.emu.set_robot2(self.camera_q[layer])
         log.debug("layer %d: deposited at %.1f..%.1f mm/s", layer, min(speeds), max(speeds))
 
     # ---- the camera -------------------------------------------------------------------------------
     def _scene(self) -> Scene | None:
         core = self._core
-        emu = self.emu
-        with emu._lock:
-            t = emu.sim_time
-            running = emu.running
-            arc = emu.arc_on
-            line = emu.job_line
-            rq, sq, cq = emu.robot_q.copy(), emu.station_q.copy(), emu.robot2_q.copy()
+        snap = self.emu.snapshot()
+        t, running, arc, line = snap.time_s, snap.running, snap.arc_on, snap.line
+        rq, sq, cq = snap.robot_q, snap.station_q, snap.robot2_q
         if not running and not self.s.render_idle:
             return None
         with self._lock:

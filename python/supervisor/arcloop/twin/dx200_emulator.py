@@ -242,6 +242,18 @@ class ProgressSample:
     arc_on: bool
 
 
+@dataclass(frozen=True)
+class EmulatorSnapshot:
+    time_s: float               #: controller time (s)
+    running: bool
+    arc_on: bool
+    job: str
+    line: int                   #: job line (NOP = 0)
+    robot_q: np.ndarray         #: MA2010 joints (rad)
+    robot2_q: np.ndarray        #: MA1440 joints (rad)
+    station_q: np.ndarray       #: D500B joints (rad)
+
+
 class _Refusal(Exception):
     def __init__(self, code: int, text: str) -> None:
         super().__init__(f"{code} {text}")
@@ -745,6 +757,21 @@ class Dx200Emulator:
     def _seg_event(self, kind: str, st: _Step) -> SegmentEvent:
         return SegmentEvent(kind, self.sim_time, st.job, st.line, st.step, st.op, st.duration, st.length_mm, st.speed,
                             st.rq0, st.rq1, st.sq0, st.sq1)
+
+    def snapshot(self) -> "EmulatorSnapshot":
+        """The controller's state in controller units (rad, s), taken consistently under the lock."""
+        with self._lock:
+            return EmulatorSnapshot(self.sim_time, self.running, self.arc_on, self.job_name, self.job_line,
+                                    self.robot_q.copy(), self.robot2_q.copy(), self.station_q.copy())
+
+    def job(self, name: str) -> Job:
+        """A job in the controller's JOB directory, parsed (as it was uploaded and validated)."""
+        return self._load_job(name)
+
+    def set_robot2(self, q: np.ndarray) -> None:
+        """Places the second robot (the MA1440 camera robot) at joints q (rad), at once."""
+        with self._lock:
+            self.robot2_q = np.asarray(q, float).copy()
 
     def state(self) -> Dx200State:
         """The current controller state as a state packet."""
