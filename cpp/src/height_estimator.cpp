@@ -112,4 +112,20 @@ HeightStatus HeightEstimator::EstimateAt(const Eigen::Vector2d& uv, double t, co
   return Estimate(camera_, options_, uv, p.X_WT, p.X_WC, p.X_WP, layer, out);
 }
 
+double PolarFlattening::Height(const Eigen::Vector3d& p) const {
+  // Polar coordinates in the plane normal to the axis, from the part's x towards its z (the
+  // planner's convention, whatever the axis' sign).
+  const Eigen::Vector3d u = axis_P.normalized();
+  Eigen::Vector3d ex = Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitX().dot(u) * u;
+  Eigen::Vector3d ez = Eigen::Vector3d::UnitZ() - Eigen::Vector3d::UnitZ().dot(u) * u;
+  if (ex.norm() < 1e-9 || ez.norm() < 1e-9) return p.z();  // axis along x or z: not an angled part
+  ex.normalize();
+  ez.normalize();
+  const Eigen::Vector3d d = p - p_PA_P;
+  const double x = d.dot(ex), z = d.dot(ez);
+  if (theta == 0.0 || z < 0.0) return p.z();
+  const double r = std::hypot(x, z), phi = std::atan2(z, x);
+  return base_thickness + r * phi * (std::sin(theta) / theta);
+}
+
 }  // namespace arcloop

@@ -31,6 +31,21 @@ struct LayerFlattening {
   double angle = 0.0;                                  ///< the layer's rotation (rad); F is rotated by -angle
 };
 
+/// How a flame point in the part frame P becomes a flattened height (mm above the table) for an
+/// angled-layer part: the planner's convention (arcloop.planner.Plan.flatten_height, tested to agree).
+/// LayerFlattening's rigid rotation gives the deviation from the layer's own plane instead, since
+/// every layer plane of such a part passes through the rotation axis; the daemon uses this one. With d = p - axis point, r and phi
+/// the polar radius and angle of d about the axis (phi from the part's x direction towards z),
+/// height = base + r * phi * sin(theta) / theta; points below the axis plane keep their z.
+struct PolarFlattening {
+  Eigen::Vector3d p_PA_P = Eigen::Vector3d::Zero();  ///< a point on the rotation axis (mm, in P)
+  Eigen::Vector3d axis_P = Eigen::Vector3d::UnitY();  ///< axis direction (unit, in P)
+  double theta = 0.0;                                  ///< layer angle (rad); 0: flat layers, height = z
+  double base_thickness = 0.0;                         ///< base thickness (mm)
+  /// Real time. The flattened height of p_PF_P (mm).
+  double Height(const Eigen::Vector3d& p_PF_P) const;
+};
+
 struct HeightEstimatorOptions {
   double base_thickness = 4.0;         ///< base plate / base layer thickness (mm)
   double height_offset = 0.0;          ///< calibrated on the base layer (CalibrateHeightOffset) (mm)

@@ -42,19 +42,6 @@ enum class FusionClock {
   kController,  ///< joint states by the controller clock (ms), frames by their header time (the twin)
 };
 
-/// How a flame point in the part frame P becomes a flattened height (mm above the table): the
-/// planner's convention (arcloop.planner.Plan.flatten_height). With d = p - axis point, r and phi
-/// the polar radius and angle of d about the axis (phi from the part's x direction towards z),
-/// height = base + r * phi * sin(theta) / theta; points below the axis plane keep their z.
-struct PolarFlattening {
-  Eigen::Vector3d p_PA_P = Eigen::Vector3d::Zero();  ///< a point on the rotation axis (mm, in P)
-  Eigen::Vector3d axis_P = Eigen::Vector3d::UnitY();  ///< axis direction (unit, in P)
-  double theta = 0.0;                                  ///< layer angle (rad); 0: flat layers, height = z
-  double base_thickness = 0.0;                         ///< base thickness (mm)
-  /// Real time. The flattened height of p_PF_P (mm).
-  double Height(const Eigen::Vector3d& p_PF_P) const;
-};
-
 struct LayerMonitorOptions {
   int queue_capacity{64};
   DropPolicy drop_policy{DropPolicy::kDropNewest};

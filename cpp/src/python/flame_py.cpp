@@ -246,6 +246,23 @@ ARCLOOP_PYBIND(flame) {
       "Base-layer offset calibration: (offset, spread, segments), offset = median(height - true_height) (mm).");
 
   m.def(
+      "polar_flattened_height",
+      [](const Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>& p_P,
+         const Eigen::Vector3d& axis_point, const Eigen::Vector3d& axis_dir, double theta, double base_thickness) {
+        ARCLOOP_THROW_UNLESS(axis_dir.norm() > 1e-9, "axis_dir must not be zero");
+        PolarFlattening f;
+        f.p_PA_P = axis_point;
+        f.axis_P = axis_dir;
+        f.theta = theta;
+        f.base_thickness = base_thickness;
+        Eigen::VectorXd h(p_P.rows());
+        for (Eigen::Index i = 0; i < p_P.rows(); ++i) h[i] = f.Height(p_P.row(i).transpose());
+        return h;
+      },
+      py::arg("p_P"), py::arg("axis_point"), py::arg("axis_dir"), py::arg("theta"), py::arg("base_thickness"),
+      "The daemon's flattened heights (mm) of part-frame points (N, 3): PolarFlattening, the planner's convention.");
+
+  m.def(
       "estimate_height",
       [](const CameraModel& camera, double u, double v, const Eigen::Matrix4d& X_WT, const Eigen::Matrix4d& X_WC,
          const Eigen::Matrix4d& X_WP, const Eigen::Vector3d& p_PR_P, const Eigen::Vector3d& axis_P, double angle,
