@@ -42,10 +42,19 @@ else()
 endif()
 
 # ---- core library -----------------------------------------------------------------
-# Every cpp/src/*.cpp is part of the core (one concept per file); the daemon's wiring
-# lives in cpp/src/daemon/, the Python bindings in cpp/src/python/.
-file(GLOB ARCLOOP_CORE_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/cpp/src/*.cpp)
-configure_file(cpp/src/version.h.in ${PROJECT_BINARY_DIR}/generated/arcloop/version_generated.h @ONLY)
+# One folder per stage of the loop, the same in cpp/include/arcloop/, cpp/src/ and cpp/tests/:
+# model, optimizer, kinematics, dx200, camera, flame, height, bus, daemon, util. Every area's
+# sources are the core, except the embedded-Python Zenoh bus (arcloop_bus), the daemon's wiring
+# (cpp/src/daemon/) and the Python bindings (cpp/src/python/).
+set(ARCLOOP_CORE_AREAS model optimizer kinematics dx200 camera flame height bus util)
+set(ARCLOOP_CORE_SOURCES)
+foreach(area ${ARCLOOP_CORE_AREAS})
+  file(GLOB area_sources CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/cpp/src/${area}/*.cpp)
+  list(APPEND ARCLOOP_CORE_SOURCES ${area_sources})
+endforeach()
+set(ARCLOOP_BUS_SOURCES ${PROJECT_SOURCE_DIR}/cpp/src/bus/zenoh_bus.cpp ${PROJECT_SOURCE_DIR}/cpp/src/bus/embedded_python.cpp)
+list(REMOVE_ITEM ARCLOOP_CORE_SOURCES ${ARCLOOP_BUS_SOURCES})
+configure_file(cpp/src/util/version.h.in ${PROJECT_BINARY_DIR}/generated/arcloop/util/version_generated.h @ONLY)
 
 add_library(arcloop_core STATIC ${ARCLOOP_CORE_SOURCES})
 target_include_directories(arcloop_core PUBLIC
@@ -59,7 +68,6 @@ target_compile_options(arcloop_core PRIVATE ${ARCLOOP_WARNINGS})
 target_compile_definitions(arcloop_core PUBLIC ARCLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # ---- the Zenoh bus on an embedded CPython (used by the daemon and its tests) --------
-file(GLOB ARCLOOP_BUS_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/cpp/src/bus/*.cpp)
 add_library(arcloop_bus STATIC ${ARCLOOP_BUS_SOURCES})
 target_link_libraries(arcloop_bus PUBLIC arcloop_core pybind11::embed)
 target_compile_options(arcloop_bus PRIVATE ${ARCLOOP_WARNINGS})
@@ -102,7 +110,7 @@ if(ARCLOOP_BUILD_TESTS)
         target_link_libraries(test_${area} PRIVATE arcloop_daemon_lib GTest::gtest_main)
         target_compile_options(test_${area} PRIVATE ${ARCLOOP_WARNINGS})
         target_compile_definitions(test_${area} PRIVATE
-          ARCLOOP_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/cpp/tests/fixtures"
+          ARCLOOP_TEST_DATA_DIR="${PROJECT_SOURCE_DIR}/fixtures"
           ARCLOOP_PYTHON_EXECUTABLE="${Python_EXECUTABLE}"
           ARCLOOPD_PATH="$<TARGET_FILE:arcloopd>")
         add_dependencies(test_${area} arcloopd)

@@ -1,5 +1,5 @@
 // C++ -> Python -> C++ over Zenoh on loopback: publish rate and round-trip latency
-// through the embedded-CPython Bus and a Python echo peer (python -m arcloop.zenoh_echo).
+// through the embedded-CPython Bus and a Python echo peer (python -m arcloop.bus.echo).
 // Prints one JSON object; bench/bus_roundtrip_bench.py runs it next to the pure-Python
 // baseline and prints both side by side.
 #include <algorithm>
@@ -11,8 +11,8 @@
 #include <vector>
 
 #include "../cpp/tests/support/subprocess.h"
-#include "arcloop/embedded_python.h"
-#include "arcloop/zenoh_bus.h"
+#include "arcloop/bus/embedded_python.h"
+#include "arcloop/bus/zenoh_bus.h"
 
 using Clock = std::chrono::steady_clock;
 
@@ -35,7 +35,7 @@ int main(int argc, char** argv) {
       cv.notify_all();
     });
     auto pub = bus->DeclarePublisher("arcloop/bench/ping", arcloop::Delivery::kReliable);
-    arcloop::testing::Subprocess echo({ARCLOOP_PYTHON_EXECUTABLE, "-m", "arcloop.zenoh_echo", "--connect", endpoint,
+    arcloop::testing::Subprocess echo({ARCLOOP_PYTHON_EXECUTABLE, "-m", "arcloop.bus.echo", "--connect", endpoint,
                                        "--in", "arcloop/bench/ping", "--out", "arcloop/bench/pong"});
     if (!echo.WaitForLine("ready", 20.0)) {
       std::fprintf(stderr, "echo peer did not start\n");

@@ -1,6 +1,6 @@
 """Bus benchmark: C++ -> Python -> C++ (the daemon's Bus) next to Python -> Python -> Python.
 
-Both ends echo through the same Python peer (python -m arcloop.zenoh_echo) over loopback
+Both ends echo through the same Python peer (python -m arcloop.bus.echo) over loopback
 TCP; the figures: publish rate, echo rate and round-trip latency p50/p99 (one message in
 flight). Usage: python bench/bus_roundtrip_bench.py [--build build]
 """
@@ -22,9 +22,9 @@ def python_baseline(rtt_count: int, rate_count: int, payload_size: int) -> dict:
     import zenoh
 
     sys.path.insert(0, str(REPO / "python" / "supervisor"))
-    from arcloop.bus import zenoh_config
-    from arcloop.config import ZenohConfig
-    from arcloop.netutil import free_tcp_port
+    from arcloop.bus.session import zenoh_config
+    from arcloop.config.cell import ZenohConfig
+    from arcloop.util.netutil import free_tcp_port
 
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     session = zenoh.open(zenoh_config(ZenohConfig(listen=[endpoint])))
@@ -45,7 +45,7 @@ def python_baseline(rtt_count: int, rate_count: int, payload_size: int) -> dict:
     t = threading.Thread(target=recv_loop, daemon=True)
     t.start()
     pub = session.declare_publisher("arcloop/bench/ping", congestion_control=zenoh.CongestionControl.BLOCK)
-    echo = subprocess.Popen([sys.executable, "-m", "arcloop.zenoh_echo", "--connect", endpoint, "--in",
+    echo = subprocess.Popen([sys.executable, "-m", "arcloop.bus.echo", "--connect", endpoint, "--in",
                              "arcloop/bench/ping", "--out", "arcloop/bench/pong"], stdout=subprocess.PIPE,
                             stdin=subprocess.PIPE, text=True)
     try:

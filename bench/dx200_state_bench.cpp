@@ -9,7 +9,7 @@
 #include <functional>
 #include <vector>
 
-#include "arcloop/dx200_state.h"
+#include "arcloop/dx200/dx200_state.h"
 
 namespace {
 

@@ -11,7 +11,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "arcloop/flame_tracker.h"
+#include "arcloop/flame/flame_tracker.h"
 
 using Clock = std::chrono::steady_clock;
 

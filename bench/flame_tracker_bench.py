@@ -84,7 +84,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         sets = [(f"synthetic {w}x{h} 16-bit", f"s{w}x{h}", make_sequence(w, h, args.frames, w), 10000.0)
                 for (w, h) in ((320, 240), (640, 512))]
-        real_dir = REPO / "cpp" / "tests" / "fixtures" / "ir_frames" / "aluminium"
+        real_dir = REPO / "fixtures" / "ir_frames" / "aluminium"
         real = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted(real_dir.glob("frame_*.png"))]
         sets.append(("real 240x320 8-bit", "real", real, 128.0))
         for label, prefix, frames, floor in sets:

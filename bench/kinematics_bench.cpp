@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-#include "arcloop/kinematics.h"
+#include "arcloop/kinematics/kinematics.h"
 
 namespace {
 

@@ -6,8 +6,8 @@ import statistics
 import time
 from pathlib import Path
 
-from arcloop import planner
-from arcloop.process import load_process
+from arcloop.plan import planner
+from arcloop.config.process import load_process
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
-from arcloop import core  # noqa: E402
+from arcloop import core
 
 HOT = (-0.37, 1.215)
 COLD = (-0.4619, 1.647)

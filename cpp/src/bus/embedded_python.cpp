@@ -1,4 +1,4 @@
-#include "arcloop/embedded_python.h"
+#include "arcloop/bus/embedded_python.h"
 
 #include <pybind11/embed.h>
 #include <sys/stat.h>

@@ -5,7 +5,7 @@
 //  - a query object is dropped right after its reply (the reply is final only then);
 //  - Close() undeclares every entity and drops every Python reference before the
 //    interpreter can be finalised.
-#include "arcloop/zenoh_bus.h"
+#include "arcloop/bus/zenoh_bus.h"
 
 #include <pybind11/embed.h>
 #include <pybind11/stl.h>
@@ -16,7 +16,7 @@
 #include <thread>
 #include <utility>
 
-#include "arcloop/embedded_python.h"
+#include "arcloop/bus/embedded_python.h"
 
 namespace py = pybind11;
 

@@ -1,4 +1,4 @@
-#include "camera_source.h"
+#include "arcloop/daemon/camera_source.h"
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -10,7 +10,7 @@
 #include <stdexcept>
 #include <vector>
 
-#include "steady_clock.h"
+#include "arcloop/daemon/steady_clock.h"
 
 namespace arcloop::daemon {
 namespace {

@@ -1,4 +1,4 @@
-#include "cell_config.h"
+#include "arcloop/daemon/cell_config.h"
 
 #include <pybind11/embed.h>
 
@@ -11,15 +11,18 @@ CellConfig LoadCellConfig(const std::string& path) {
   {
     py::gil_scoped_acquire gil;
     py::object module;
+    py::object config_error;
+    // Both names are looked up before the call, so the error path never raises inside a handler.
     try {
-      module = py::module_::import("arcloop.config");
+      module = py::module_::import("arcloop.config.cell");
+      config_error = module.attr("ConfigError");
     } catch (py::error_already_set& e) {
-      throw std::runtime_error(std::string("cannot import arcloop.config in the embedded Python: ") + e.what());
+      throw std::runtime_error(std::string("cannot import arcloop.config.cell in the embedded Python: ") + e.what());
     }
     try {
       text = module.attr("cell_config_json")(path).cast<std::string>();
     } catch (py::error_already_set& e) {
-      if (e.matches(module.attr("ConfigError"))) throw ConfigError(py::str(e.value()).cast<std::string>());
+      if (e.matches(config_error)) throw ConfigError(py::str(e.value()).cast<std::string>());
       throw std::runtime_error(std::string(path) + ": " + e.what());
     }
   }

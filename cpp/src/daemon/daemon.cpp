@@ -1,11 +1,11 @@
-#include "daemon.h"
+#include "arcloop/daemon/daemon.h"
 
 #include <unistd.h>
 
-#include "arcloop/frame_message.h"
-#include "arcloop/log.h"
-#include "arcloop/throw.h"
-#include "arcloop/version.h"
+#include "arcloop/camera/frame_message.h"
+#include "arcloop/util/log.h"
+#include "arcloop/util/throw.h"
+#include "arcloop/util/version.h"
 
 namespace arcloop::daemon {
 

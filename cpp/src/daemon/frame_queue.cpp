@@ -1,9 +1,9 @@
-#include "frame_queue.h"
+#include "arcloop/daemon/frame_queue.h"
 
 #include <chrono>
 
-#include "arcloop/throw.h"
-#include "steady_clock.h"
+#include "arcloop/util/throw.h"
+#include "arcloop/daemon/steady_clock.h"
 
 namespace arcloop::daemon {
 

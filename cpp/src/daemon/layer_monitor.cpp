@@ -1,13 +1,13 @@
-#include "layer_monitor.h"
+#include "arcloop/daemon/layer_monitor.h"
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
 
-#include "arcloop/log.h"
-#include "arcloop/throw.h"
-#include "steady_clock.h"
+#include "arcloop/util/log.h"
+#include "arcloop/util/throw.h"
+#include "arcloop/daemon/steady_clock.h"
 
 namespace arcloop::daemon {
 

@@ -9,12 +9,12 @@
 #include <memory>
 #include <string>
 
-#include "arcloop/embedded_python.h"
-#include "arcloop/log.h"
-#include "arcloop/version.h"
-#include "arcloop/zenoh_bus.h"
-#include "cell_config.h"
-#include "daemon.h"
+#include "arcloop/bus/embedded_python.h"
+#include "arcloop/util/log.h"
+#include "arcloop/util/version.h"
+#include "arcloop/bus/zenoh_bus.h"
+#include "arcloop/daemon/cell_config.h"
+#include "arcloop/daemon/daemon.h"
 
 namespace {
 

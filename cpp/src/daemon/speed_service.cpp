@@ -1,9 +1,9 @@
-#include "speed_service.h"
+#include "arcloop/daemon/speed_service.h"
 
 #include <cmath>
 #include <string>
 
-#include "arcloop/throw.h"
+#include "arcloop/util/throw.h"
 
 namespace arcloop::daemon {
 namespace {

@@ -1,4 +1,4 @@
-#include "state_receiver.h"
+#include "arcloop/daemon/state_receiver.h"
 
 #include <arpa/inet.h>
 #include <netinet/in.h>

@@ -5,8 +5,8 @@
 
 #include <string>
 
-#include "arcloop/dx200_state.h"
-#include "arcloop/throw.h"
+#include "arcloop/dx200/dx200_state.h"
+#include "arcloop/util/throw.h"
 #include "bindings.h"
 
 namespace py = pybind11;

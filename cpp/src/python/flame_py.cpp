@@ -8,11 +8,11 @@
 #include <limits>
 #include <string>
 
-#include "arcloop/camera_model.h"
-#include "arcloop/flame_tracker.h"
-#include "arcloop/height_estimator.h"
-#include "arcloop/segment_aggregator.h"
-#include "arcloop/throw.h"
+#include "arcloop/camera/camera_model.h"
+#include "arcloop/flame/flame_tracker.h"
+#include "arcloop/height/height_estimator.h"
+#include "arcloop/height/segment_aggregator.h"
+#include "arcloop/util/throw.h"
 #include "bindings.h"
 
 namespace py = pybind11;

@@ -6,8 +6,8 @@
 #include <cstring>
 #include <string>
 
-#include "arcloop/frame_message.h"
-#include "arcloop/throw.h"
+#include "arcloop/camera/frame_message.h"
+#include "arcloop/util/throw.h"
 #include "bindings.h"
 
 namespace py = pybind11;

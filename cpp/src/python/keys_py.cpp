@@ -1,7 +1,7 @@
 // arcloop.core.Keys: the C++ key builders, so tests can check both sides agree.
 #include <pybind11/pybind11.h>
 
-#include "arcloop/bus.h"
+#include "arcloop/bus/bus.h"
 #include "bindings.h"
 
 namespace py = pybind11;

@@ -8,8 +8,8 @@
 
 #include <string>
 
-#include "arcloop/kinematics.h"
-#include "arcloop/throw.h"
+#include "arcloop/kinematics/kinematics.h"
+#include "arcloop/util/throw.h"
 #include "bindings.h"
 
 namespace py = pybind11;

@@ -7,7 +7,7 @@
 
 #include <sstream>
 
-#include "arcloop/speed_height_model.h"
+#include "arcloop/model/speed_height_model.h"
 #include "bindings.h"
 
 namespace py = pybind11;

@@ -2,8 +2,8 @@
 // arcloop::InvalidArgument becomes ValueError.
 #include <pybind11/pybind11.h>
 
-#include "arcloop/throw.h"
-#include "arcloop/version.h"
+#include "arcloop/util/throw.h"
+#include "arcloop/util/version.h"
 #include "bindings.h"
 
 namespace py = pybind11;

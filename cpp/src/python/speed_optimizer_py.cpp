@@ -9,8 +9,8 @@
 #include <string>
 #include <vector>
 
-#include "arcloop/speed_optimizer.h"
-#include "arcloop/throw.h"
+#include "arcloop/optimizer/speed_optimizer.h"
+#include "arcloop/util/throw.h"
 #include "bindings.h"
 
 namespace py = pybind11;

@@ -1,6 +1,6 @@
 // The Zenoh bus on the embedded CPython: two sessions in this process over loopback TCP,
 // and the C++ -> Python -> C++ echo through a real Python Zenoh peer process.
-#include "arcloop/zenoh_bus.h"
+#include "arcloop/bus/zenoh_bus.h"
 
 #include <gtest/gtest.h>
 
@@ -174,7 +174,7 @@ TEST(ZenohBus, TenThousandEchoesThroughAPythonPeerArriveInOrder) {
   auto pub = bus->DeclarePublisher("arcloop/test/ping", Delivery::kReliable);
 
   testing::Subprocess echo({"env", std::string("PYTHONPATH=") + ARCLOOP_SOURCE_DIR + "/python/supervisor",
-                            ARCLOOP_PYTHON_EXECUTABLE, "-m", "arcloop.zenoh_echo", "--connect", endpoint, "--in",
+                            ARCLOOP_PYTHON_EXECUTABLE, "-m", "arcloop.bus.echo", "--connect", endpoint, "--in",
                             "arcloop/test/ping", "--out", "arcloop/test/pong"});
   ASSERT_TRUE(echo.WaitForLine("ready", 20.0)) << "the Python echo peer did not start";
   // Warm up until the round trip works end to end (routes are declared asynchronously).

@@ -1,5 +1,5 @@
 // FrameQueue: order, drop counting under both policies, slot reuse; the folder camera source.
-#include "../../src/daemon/frame_queue.h"
+#include "arcloop/daemon/frame_queue.h"
 
 #include <gtest/gtest.h>
 
@@ -8,7 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <thread>
 
-#include "../../src/daemon/camera_source.h"
+#include "arcloop/daemon/camera_source.h"
 
 namespace arcloop::daemon {
 namespace {

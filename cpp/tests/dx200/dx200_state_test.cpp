@@ -1,4 +1,4 @@
-#include "arcloop/dx200_state.h"
+#include "arcloop/dx200/dx200_state.h"
 
 #include <gtest/gtest.h>
 

@@ -1,5 +1,5 @@
 // FlameTracker on synthetic frames with a known arc centre, and on the 50 real 8-bit FLIR frames.
-#include "arcloop/flame_tracker.h"
+#include "arcloop/flame/flame_tracker.h"
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "arcloop/throw.h"
-#include "render.h"
+#include "arcloop/util/throw.h"
+#include "../support/render.h"
 
 namespace arcloop {
 namespace {

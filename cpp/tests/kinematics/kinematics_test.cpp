@@ -1,14 +1,14 @@
 // FK against poses computed by hand from DESIGN.md section 4's axes and link offsets (a
 // product of axis rotations written out here, independent of urdfdom/KDL), IK round trips,
 // the positioner keeping a direction along gravity, pulses, limits and error cases.
-#include "arcloop/kinematics.h"
+#include "arcloop/kinematics/kinematics.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
 
-#include "arcloop/throw.h"
+#include "arcloop/util/throw.h"
 
 namespace arcloop {
 namespace {

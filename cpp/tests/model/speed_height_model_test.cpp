@@ -1,6 +1,6 @@
 // The process model against its closed form and DESIGN.md's numbers, and the robust fit on
-// the real cold calibration (fixtures/model/cold_calibration.csv).
-#include "arcloop/speed_height_model.h"
+// the real cold calibration (fixtures/rpi_bent_tube/cold_calibration.csv).
+#include "arcloop/model/speed_height_model.h"
 
 #include <gtest/gtest.h>
 
@@ -12,13 +12,13 @@
 #include <sstream>
 #include <string>
 
-#include "arcloop/throw.h"
+#include "arcloop/util/throw.h"
 
 namespace arcloop {
 namespace {
 
 void ReadCalibration(Eigen::VectorXd* v, Eigen::VectorXd* dh) {
-  std::ifstream in(std::string(ARCLOOP_TEST_DATA_DIR) + "/model/cold_calibration.csv");
+  std::ifstream in(std::string(ARCLOOP_TEST_DATA_DIR) + "/rpi_bent_tube/cold_calibration.csv");
   ASSERT_TRUE(in.good());
   std::string line;
   std::getline(in, line);  // header

@@ -1,6 +1,6 @@
 // Tests of the speed-profile optimizer against independent references: a separately written objective
 // and gradient, finite differences, the closed-form inverse, NLopt (LD_LBFGS), and the KKT conditions.
-#include "arcloop/speed_optimizer.h"
+#include "arcloop/optimizer/speed_optimizer.h"
 
 #include <gtest/gtest.h>
 
@@ -11,7 +11,7 @@
 #include <random>
 #include <vector>
 
-#include "arcloop/throw.h"
+#include "arcloop/util/throw.h"
 
 // Allocation counter for the real-time claim (Solve() allocates nothing): malloc is interposed (glibc)
 // and counts calls made while g_count_allocations is set. operator new and Eigen both allocate through it.

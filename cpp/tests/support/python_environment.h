@@ -5,7 +5,7 @@
 
 #include <memory>
 
-#include "arcloop/embedded_python.h"
+#include "arcloop/bus/embedded_python.h"
 
 namespace arcloop::testing {
 

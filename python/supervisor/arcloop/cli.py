@@ -11,7 +11,7 @@ import importlib
 import logging
 import sys
 
-from . import __version__
+from arcloop import __version__
 
 # (name, module, one-line help). Modules import their heavy dependencies inside run().
 COMMANDS: list[tuple[str, str, str]] = [
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     configure_logging(args.log_level)
-    from .schema import ConfigError
+    from arcloop.config.schema import ConfigError
 
     try:
         return int(args._module.run(args) or 0)

@@ -14,7 +14,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from arcloop.inform import LayerJob
-from arcloop.twin.dx200_emulator import ma2010_torch_pose
+from arcloop.twin.dx200.emulator import ma2010_torch_pose
 
 RADIUS_MM = 25.0
 SEED_Q = np.array([0.1, 0.35, -0.15, 0.05, -0.9, 0.1])

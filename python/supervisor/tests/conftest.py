@@ -9,11 +9,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from arcloop.netutil import free_tcp_port
+from arcloop.util.netutil import free_tcp_port
 
 REPO = Path(__file__).resolve().parents[3]
 SHARED_DATA = REPO.parent / "shared" / "data"
-FIXTURES = Path(__file__).resolve().parent / "fixtures"
+#: the test fixtures, one copy for C++ and Python (fixtures/README.md names their sources)
+FIXTURES = Path(__file__).resolve().parents[3] / "fixtures"
 
 
 @pytest.fixture
@@ -35,8 +36,8 @@ def cell_files(tmp_path: Path) -> dict:
 
 @pytest.fixture
 def client_session(cell_files: dict):
-    from arcloop.bus import open_session
-    from arcloop.config import load_cell_config
+    from arcloop.bus.session import open_session
+    from arcloop.config.cell import load_cell_config
 
     session = open_session(load_cell_config(cell_files["client"]))
     yield session

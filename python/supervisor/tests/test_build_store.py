@@ -6,7 +6,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from arcloop.build_store import BuildStore, StoreError
+from arcloop.loop.store import BuildStore, StoreError
 
 
 def _plan(n_layers=3, n_seg=4):

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcloop import schema
-from arcloop.config import CellConfig, ConfigError, load_cell_config
+from arcloop.config import schema
+from arcloop.config.cell import CellConfig, ConfigError, load_cell_config
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from arcloop import schema
-from arcloop.bus import Keys
-from arcloop.config import CellConfig, ConfigError, load_cell_config
+from arcloop.config import schema
+from arcloop.bus.session import Keys
+from arcloop.config.cell import CellConfig, ConfigError, load_cell_config
 
 REPO = Path(__file__).resolve().parents[3]
 

@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from arcloop.bus import Keys, get_json
-from arcloop.daemon_process import DaemonProcess, wait_for_token
-from arcloop.paths import daemon_executable
-from arcloop import schema
-from arcloop.config import load_cell_config
+from arcloop.bus.session import Keys, get_json
+from arcloop.daemon.process import DaemonProcess, wait_for_token
+from arcloop.util.paths import daemon_executable
+from arcloop.config import schema
+from arcloop.config.cell import load_cell_config
 
 
 def test_daemon_token_status_and_clean_stop_20_times(cell_files, client_session):

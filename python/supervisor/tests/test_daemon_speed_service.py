@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from arcloop import core
-from arcloop.bus import Keys, get_json
-from arcloop.daemon_process import DaemonProcess
+from arcloop.bus.session import Keys, get_json
+from arcloop.daemon.process import DaemonProcess
 
 
 def test_speed_plan_query_matches_the_core_solver_and_errors_name_fields(cell_files, client_session):

@@ -10,8 +10,8 @@ import numpy as np
 import zenoh
 
 from arcloop import core
-from arcloop.bus import Keys, get_json
-from arcloop.daemon_process import DaemonProcess
+from arcloop.bus.session import Keys, get_json
+from arcloop.daemon.process import DaemonProcess
 
 
 def test_state_packets_reach_robot_state_and_bad_ones_are_counted(cell_files, client_session):

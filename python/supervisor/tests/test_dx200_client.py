@@ -11,16 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcloop import dx200_constants as dx
-from arcloop.dx200_client import (Dx200Client, Dx200Error, Dx200Refused, Dx200State, JobRejected, StateReceiver,
+from arcloop.dx200 import constants as dx
+from arcloop.dx200.client import (Dx200Client, Dx200Error, Dx200Refused, Dx200State, JobRejected, StateReceiver,
                                   decode_state, encode_state)
 from arcloop.inform import ValidationConfig
-from arcloop.twin.dx200_emulator import Dx200Emulator
+from arcloop.twin.dx200.emulator import Dx200Emulator
+from conftest import FIXTURES
 
 core = pytest.importorskip("arcloop.core")
 # pyftpdlib (the emulator's FTP server) imports asyncore/asynchat, deprecated in 3.11
 pytestmark = pytest.mark.filterwarnings("ignore:The (asyncore|asynchat) module is deprecated:DeprecationWarning")
-FIX = Path(__file__).parent / "fixtures" / "inform"
+FIX = FIXTURES / "inform"
 
 
 # ---- the packet: Python and C++ agree ---------------------------------------------------------------

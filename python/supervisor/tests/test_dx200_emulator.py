@@ -20,14 +20,15 @@ import numpy as np
 import pytest
 
 from _dx200_layer import RADIUS_MM, circular_layer
-from arcloop import dx200_constants as dx
-from arcloop.dx200_client import Dx200Client, StateReceiver
+from arcloop.dx200 import constants as dx
+from arcloop.dx200.client import Dx200Client, StateReceiver
 from arcloop.inform import WriterConfig, parse_job, write_layer_job
-from arcloop.joint_limits import load_machine_limits
-from arcloop.twin.dx200_emulator import Dx200Emulator, ma2010_torch_pose
+from arcloop.dx200.joint_limits import load_machine_limits
+from arcloop.twin.dx200.emulator import Dx200Emulator, ma2010_torch_pose
+from conftest import FIXTURES
 
 pytestmark = pytest.mark.filterwarnings("ignore:The (asyncore|asynchat) module is deprecated:DeprecationWarning")
-FIX = Path(__file__).parent / "fixtures" / "inform"
+FIX = FIXTURES / "inform"
 PKG = Path(__file__).resolve().parents[1]
 
 
@@ -397,7 +398,7 @@ def test_start_refuses_a_job_whose_child_is_missing(tmp_path, layer):
 
 
 def test_kinematics_length_agrees_with_the_stand_in_fk(layer):
-    from arcloop.twin.dx200_emulator import kinematics_segment_length, tcp_chord_length
+    from arcloop.twin.dx200.emulator import kinematics_segment_length, tcp_chord_length
     kin = kinematics_segment_length()
     if kin is None:
         pytest.skip("arcloop.core has no kinematics binding or urdf/cell.urdf is missing (branch model not merged)")
@@ -430,12 +431,12 @@ def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path)
     """End to end with the planner: layer 5 of the 45 degree bent tube, joints from the planner's IK,
     durations in the emulator = the plan's nominal torch-path chord / V (an independent reference)."""
     try:
-        from arcloop import planner
-        from arcloop.process import load_process
+        from arcloop.plan import planner
+        from arcloop.config.process import load_process
     except ImportError:
         pytest.skip("the planner (branch model) is not merged")
     from arcloop.inform import layer_job_from_plan
-    from arcloop.paths import REPO
+    from arcloop.util.paths import REPO
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     layer = 5
@@ -465,7 +466,7 @@ def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path)
 def test_movl_moves_the_torch_on_a_straight_line(tmp_path, interpolation):
     """R1-S1-SAMPLE's MOVL C00002 is a long move (J2 about 8 deg): with TCP interpolation every sample
     lies on the chord between the end poses (URDF FK); joint interpolation leaves it by millimetres."""
-    from arcloop.twin.dx200_emulator import TcpLinearPath
+    from arcloop.twin.dx200.emulator import TcpLinearPath
     tcp = TcpLinearPath.from_core()
     if tcp is None:
         pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")

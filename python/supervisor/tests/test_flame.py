@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 cv2 = pytest.importorskip("cv2")
-from arcloop import core  # noqa: E402
+from arcloop import core
 
-FIXTURES = Path(__file__).resolve().parents[3] / "cpp" / "tests" / "fixtures"
+from conftest import FIXTURES
 FRAMES = FIXTURES / "ir_frames" / "aluminium"
 
 

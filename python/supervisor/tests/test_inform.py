@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from _dx200_layer import circular_layer
-from arcloop import dx200_constants as dx
+from arcloop.dx200 import constants as dx
 from arcloop.inform import (InformSyntaxError, JobWriteError, ValidationConfig, WriterConfig, check_file, check_text,
                             format_job, format_speed, job_name_problem, parse_job, sanitize_job_name, validate,
                             write_layer_job)
-from arcloop.joint_limits import load_machine_limits
+from arcloop.dx200.joint_limits import load_machine_limits
+from conftest import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "inform"
+FIX = FIXTURES / "inform"
 REAL = sorted(FIX.glob("*.JBI"))
 PKG = Path(__file__).resolve().parents[1]
 
@@ -314,7 +315,7 @@ def test_pulse_tables_agree_with_the_kinematics_model(layer):
         CellModel = core.CellModel
     except (ImportError, AttributeError):
         pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
-    from arcloop.paths import URDF_DIR
+    from arcloop.util.paths import URDF_DIR
     model = CellModel.from_urdf_file(str(URDF_DIR / "cell.urdf"))
     for machine, name in (("MA2010", "ma2010"), ("MA1440", "ma1440"), ("D500B", "d500b")):
         assert np.allclose(np.asarray(model.pulses_per_degree(name)), dx.PULSES_PER_DEG[machine], rtol=0, atol=1e-9)
@@ -327,11 +328,11 @@ def test_pulse_tables_agree_with_the_kinematics_model(layer):
 
 def test_cli_write_from_a_plan_file(tmp_path):
     try:
-        from arcloop import planner
-        from arcloop.process import load_process
+        from arcloop.plan import planner
+        from arcloop.config.process import load_process
     except ImportError:
         pytest.skip("the planner (branch model) is not merged")
-    from arcloop.paths import REPO
+    from arcloop.util.paths import REPO
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     plan.save(tmp_path / "plan.npz")

@@ -13,11 +13,12 @@ import pytest
 from scipy import stats
 
 from arcloop import core
-from arcloop.process import load_process
+from arcloop.config.process import load_process
+from conftest import FIXTURES
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[2]
-CALIB = HERE / "fixtures" / "model" / "cold_calibration.csv"
+CALIB = FIXTURES / "rpi_bent_tube" / "cold_calibration.csv"
 
 
 def calibration() -> tuple[np.ndarray, np.ndarray]:

@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 
 from arcloop.cli import main
-from arcloop.experiments import CASES, nominal_tube_plan, run_case, solve_speeds
+from arcloop.experiments.paper_cases import CASES, nominal_tube_plan, run_case, solve_speeds
 from arcloop.twin.calibrate import per_layer_rmse, read_run
 from arcloop.twin.plant import COLD, HOT
+from conftest import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "rpi_bent_tube"
+FIX = FIXTURES / "rpi_bent_tube"
 REAL = {"OH": 10.55, "CC": 1.18, "CH": 0.57}
 
 
@@ -156,7 +157,7 @@ def test_real_loop_four_cases_on_a_shortened_part(tmp_path):
 
 def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
     """Exit 3 from a build (the stand-off limit of an open-loop case): the layers so far and the reason."""
-    import arcloop.build
+    import arcloop.loop.build
 
     reason = "layer 30: torch-to-work distance 25.3 mm is past the stand-off limit 25.0 mm"
 
@@ -172,7 +173,7 @@ def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
             (self.opts.out / "report.json").write_text(json.dumps(rep))
             return 3 if paused else 0
 
-    monkeypatch.setattr(arcloop.build, "Build", PausingBuild)
+    monkeypatch.setattr(arcloop.loop.build, "Build", PausingBuild)
     out = tmp_path / "p"
     assert main(["experiment", "paper-cases", "--out", str(out), "--layers", "4"]) == 0
     summary = json.loads((out / "summary.json").read_text())
@@ -187,8 +188,8 @@ def test_standoff_pauses_or_is_recorded(tmp_path, pause):
     and the build goes on (what `paper-cases --through-standoff` asks of `arcloop build`)."""
     from types import SimpleNamespace
 
-    from arcloop.build_store import BuildStore
-    from arcloop.sequencer import LoopSettings, Paused, Sequencer
+    from arcloop.loop.store import BuildStore
+    from arcloop.loop.sequencer import LoopSettings, Paused, Sequencer
 
     n, layers = 5, 4
     store = BuildStore.create(tmp_path / "build.sqlite", {"mode": "open"})

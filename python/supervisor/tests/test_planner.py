@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arcloop import core, planner
-from arcloop.process import load_process
-from arcloop.schema import ConfigError, from_mapping
+from arcloop import core
+from arcloop.plan import planner
+from arcloop.config.process import load_process
+from arcloop.config.schema import ConfigError, from_mapping
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[2]
@@ -272,8 +273,8 @@ def test_the_daemons_flattening_is_the_planners():
     """The daemon measures heights with PolarFlattening (C++), the plan states them with
     Plan.flatten_height (Python): both must give the same number for any point of the part."""
     from arcloop import core
-    from arcloop.planner import load_part, plan_part
-    from arcloop.process import load_process
+    from arcloop.plan.planner import load_part, plan_part
+    from arcloop.config.process import load_process
 
     plan = plan_part(load_part(REPO / "config" / "parts" / "bent_tube_45.yaml"),
                      load_process(REPO / "config" / "process" / "er4043_160ipm_hot.yaml"), kinematics=False)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from arcloop import frames
+from arcloop.bus import frames
 from arcloop.twin.renderer import (A320_CX, A320_CY, A320_FX, A320_FY, FramePublisher, Renderer, RendererConfig,
                                    Scene, pinhole_projector)
 
@@ -96,8 +96,8 @@ def test_frames_from_joint_states_track_where_the_kinematics_put_the_arc():
     core = pytest.importorskip("arcloop.core")
     if not all(hasattr(core, n) for n in ("FlameTracker", "CameraModel", "CellModel")):
         pytest.skip("arcloop.core without the flame/kinematics bindings")
-    from arcloop.config import CameraConfig
-    from arcloop.paths import REPO
+    from arcloop.config.cell import CameraConfig
+    from arcloop.util.paths import REPO
     from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
 
     cell = core.CellModel.from_urdf_file(str(REPO / "urdf" / "cell.urdf"))
@@ -190,9 +190,9 @@ def test_frame_message_rejects_malformed():
 
 def test_frames_published_over_zenoh_on_loopback():
     zenoh = pytest.importorskip("zenoh")
-    from arcloop.bus import Keys, open_session
-    from arcloop.config import ZenohConfig
-    from arcloop.netutil import free_tcp_port
+    from arcloop.bus.session import Keys, open_session
+    from arcloop.config.cell import ZenohConfig
+    from arcloop.util.netutil import free_tcp_port
 
     port = free_tcp_port()
     a = open_session(ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False))
@@ -225,10 +225,10 @@ def test_twin_camera_renders_at_the_frame_rate_of_controller_time():
     core = pytest.importorskip("arcloop.core")
     if not all(hasattr(core, n) for n in ("FlameTracker", "CameraModel", "CellModel")):
         pytest.skip("arcloop.core without the flame/kinematics bindings")
-    from arcloop.config import CameraConfig
-    from arcloop.paths import REPO
+    from arcloop.config.cell import CameraConfig
+    from arcloop.util.paths import REPO
     from arcloop.twin.event_glue import TwinCamera
-    from arcloop.twin.dx200_emulator import ProgressSample
+    from arcloop.twin.dx200.emulator import ProgressSample
     from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
 
     cell = core.CellModel.from_urdf_file(str(REPO / "urdf" / "cell.urdf"))

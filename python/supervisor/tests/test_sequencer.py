@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from arcloop.build_store import BuildStore
-from arcloop.sequencer import LoopSettings, Paused, Sequencer
+from arcloop.loop.store import BuildStore
+from arcloop.loop.sequencer import LoopSettings, Paused, Sequencer
 
 N = 6
 

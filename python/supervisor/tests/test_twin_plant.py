@@ -10,8 +10,9 @@ import pytest
 
 from arcloop.twin import calibrate as cal
 from arcloop.twin.plant import COLD, HOT, MeasurementNoise, Plant, PlantParams, default_plant_params, load_plant_params
+from conftest import FIXTURES
 
-FIX = Path(__file__).parent / "fixtures" / "rpi_bent_tube"
+FIX = FIXTURES / "rpi_bent_tube"
 N = 48
 SEG = np.pi
 
@@ -179,7 +180,7 @@ def test_calibrated_plant_replays_the_real_open_loop_build():
 def test_twin_welder_deposits_what_the_controller_drove():
     """Emulator events of one reverse layer -> the plant gets the driven speeds in path order."""
     from arcloop.twin.event_glue import TwinWelder
-    from arcloop.twin.dx200_emulator import ArcEvent, SegmentEvent
+    from arcloop.twin.dx200.emulator import ArcEvent, SegmentEvent
 
     n = 6
     ref = Plant(quiet(arc_power_w=0.0), n, SEG)

@@ -31,9 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from ..build import Build, BuildOptions
-    from ..build_store import StoreError
-    from ..sequencer import Paused
+    from arcloop.loop.build import Build, BuildOptions
+    from arcloop.loop.store import StoreError
+    from arcloop.loop.sequencer import Paused
 
     if args.resume:
         out = Path(args.resume)

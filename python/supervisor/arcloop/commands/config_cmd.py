@@ -11,8 +11,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import schema
-    from ..config import CellConfig, load_cell_config
+    from arcloop.config import schema
+    from arcloop.config.cell import CellConfig, load_cell_config
 
     if args.action == "schema":
         for key, tp, default, doc in schema.describe(CellConfig):

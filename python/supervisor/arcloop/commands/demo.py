@@ -25,9 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..build import Build, BuildOptions
-    from ..paths import CONFIG_DIR
-    from ..sequencer import Paused
+    from arcloop.loop.build import Build, BuildOptions
+    from arcloop.util.paths import CONFIG_DIR
+    from arcloop.loop.sequencer import Paused
 
     out = Path(args.out)
     if (out / "build.sqlite").exists():

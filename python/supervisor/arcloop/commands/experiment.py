@@ -50,10 +50,10 @@ def _fmt(x: float | None, width: int) -> str:
 def run(args: argparse.Namespace) -> int:
     import logging
 
-    from ..experiments import CASES, default_part, planned_tube, plot_rmse, run_case, run_case_build
-    from ..twin.calibrate import SHORT, per_layer_rmse, read_run
-    from ..twin.plant import default_plant_params, load_plant_params, write_atomic
-    from .twin import _default_data
+    from arcloop.experiments.paper_cases import CASES, default_part, planned_tube, plot_rmse, run_case, run_case_build
+    from arcloop.twin.calibrate import SHORT, per_layer_rmse, read_run
+    from arcloop.twin.plant import default_plant_params, load_plant_params, write_atomic
+    from arcloop.commands.twin import _default_data
 
     log = logging.getLogger("arcloop.experiments")
     min_layers = 2

@@ -30,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def read_pairs(path: Path, speed_col: str | None, height_col: str | None) -> tuple[list[float], list[float]]:
-    from ..schema import ConfigError
+    from arcloop.config.schema import ConfigError
 
     try:
         text = path.read_text(encoding="utf-8")
@@ -74,9 +74,9 @@ def read_pairs(path: Path, speed_col: str | None, height_col: str | None) -> tup
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .. import core
-    from ..process import ProcessConfig, save_process
-    from ..schema import ConfigError
+    from arcloop import core
+    from arcloop.config.process import ProcessConfig, save_process
+    from arcloop.config.schema import ConfigError
 
     path = Path(args.csv)
     v, h = read_pairs(path, args.speed_column, args.height_column)

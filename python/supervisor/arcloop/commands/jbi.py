@@ -48,8 +48,8 @@ def _bounds(p: argparse.ArgumentParser) -> None:
 
 
 def _validation(args):
-    from ..inform import ValidationConfig
-    from ..joint_limits import load_machine_limits
+    from arcloop.inform import ValidationConfig
+    from arcloop.dx200.joint_limits import load_machine_limits
 
     cfg = ValidationConfig(limits=load_machine_limits(args.urdf_dir))
     if args.v_min is not None:
@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check(args) -> int:
-    from ..inform import check_file
+    from arcloop.inform import check_file
 
     cfg = _validation(args)
     results = [check_file(f, cfg) for f in args.files]
@@ -98,8 +98,8 @@ def _write(args) -> int:
 
     import numpy as np
 
-    from .. import dx200_constants as dx
-    from ..inform import LayerJob
+    from arcloop.dx200 import constants as dx
+    from arcloop.inform import LayerJob
 
     if args.plan is not None:
         return _write_from_plan(args)
@@ -133,7 +133,7 @@ def _write(args) -> int:
 
 
 def _writer_config(args):
-    from ..inform import WriterConfig
+    from arcloop.inform import WriterConfig
 
     cfg = WriterConfig(group_mode=args.group_mode, tool=args.tool, limits=_validation(args).limits)
     if args.max_lines:
@@ -148,10 +148,10 @@ def _writer_config(args):
 def _write_from_plan(args) -> int:
     import datetime as dt
 
-    from ..inform import JobWriteError
-    from ..inform.from_plan import layer_job_from_plan
-    from ..planner import Plan
-    from ..schema import ConfigError
+    from arcloop.inform import JobWriteError
+    from arcloop.inform.from_plan import layer_job_from_plan
+    from arcloop.plan.planner import Plan
+    from arcloop.config.schema import ConfigError
 
     if args.layer_index is None:
         print("arcloop jbi write: error: --plan needs --layer-index I", file=sys.stderr)
@@ -169,8 +169,8 @@ def _write_from_plan(args) -> int:
 
 
 def _write_layer(args, layer, source: str) -> int:
-    from ..inform import JobWriteError, write_layer_job
-    from ..inform.writer import write_jobs_to_dir
+    from arcloop.inform import JobWriteError, write_layer_job
+    from arcloop.inform.writer import write_jobs_to_dir
 
     cfg = _writer_config(args)
     try:

@@ -78,15 +78,17 @@ def plot_plan(plan, path: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import atomic, planner, process
-    from ..schema import ConfigError
+    from arcloop.util import atomic
+    from arcloop.plan import planner
+    from arcloop.config import process
+    from arcloop.config.schema import ConfigError
 
     part = planner.load_part(args.part)
     proc = process.load_process(args.process)
     urdf = args.urdf
     if urdf is None and not args.no_kinematics:
         try:
-            from ..config import load_cell_config
+            from arcloop.config.cell import load_cell_config
 
             urdf = load_cell_config(args.config).urdf if Path(args.config).exists() else None
         except ConfigError:

@@ -11,8 +11,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..build_store import StoreError
-    from ..report import write_report
+    from arcloop.loop.store import StoreError
+    from arcloop.loop.report import write_report
 
     try:
         summary = write_report(args.dir, plots=not args.no_plots)

@@ -10,8 +10,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..bus import Keys, get_json, open_session
-    from ..config import load_cell_config
+    from arcloop.bus.session import Keys, get_json, open_session
+    from arcloop.config.cell import load_cell_config
 
     cfg = load_cell_config(args.config)
     keys = Keys(cfg.cell)

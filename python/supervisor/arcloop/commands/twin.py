@@ -59,13 +59,13 @@ def _run_cell(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from ..bus import open_session
-    from ..config import ZenohConfig, load_cell_config
-    from ..paths import CONFIG_DIR
-    from ..planner import Plan
-    from ..twin.cell import TwinCell, TwinSettings
-    from ..twin.dx200_emulator import parse_host_port
-    from ..twin.plant import load_plant_params
+    from arcloop.bus.session import open_session
+    from arcloop.config.cell import ZenohConfig, load_cell_config
+    from arcloop.util.paths import CONFIG_DIR
+    from arcloop.plan.planner import Plan
+    from arcloop.twin.cell import TwinCell, TwinSettings
+    from arcloop.twin.dx200.emulator import parse_host_port
+    from arcloop.twin.plant import load_plant_params
 
     cfg = load_cell_config(args.config)
     plan = Plan.load(args.plan)
@@ -108,7 +108,7 @@ def _run_dx200(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from ..twin.dx200_emulator import Dx200Emulator, parse_host_port
+    from arcloop.twin.dx200.emulator import Dx200Emulator, parse_host_port
 
     state_to = None
     if args.state_to and args.state_to.lower() != "none":
@@ -144,7 +144,7 @@ def _run_dx200(args: argparse.Namespace) -> int:
 
 
 def _default_data() -> Path:
-    from ..paths import REPO
+    from arcloop.util.paths import REPO
 
     for p in (REPO.parent / "shared" / "data" / "rpi_bent_tube", REPO / "../shared/data/rpi_bent_tube"):
         if p.is_dir():
@@ -155,10 +155,10 @@ def _default_data() -> Path:
 def _run_calibrate(args: argparse.Namespace) -> int:
     import yaml
 
-    from .. import schema
-    from ..paths import CONFIG_DIR
-    from ..twin.calibrate import calibrate
-    from ..twin.plant import write_atomic
+    from arcloop.config import schema
+    from arcloop.util.paths import CONFIG_DIR
+    from arcloop.twin.calibrate import calibrate
+    from arcloop.twin.plant import write_atomic
 
     data = Path(args.data) if args.data else _default_data()
     if not data.is_dir():

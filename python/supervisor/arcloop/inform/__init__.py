@@ -8,11 +8,11 @@
 
 Controller constants (pulses per degree, name and line limits) are in :mod:`arcloop.dx200_constants`.
 """
-from .job import Instruction, Job, Motion, Position, format_job, split_position_name
-from .parser import InformSyntaxError, parse_instruction, parse_job
-from .validate import CheckResult, Issue, ValidationConfig, check_file, check_text, job_name_problem, validate
-from .from_plan import layer_job_from_plan
-from .writer import JobWriteError, LayerJob, WriterConfig, WrittenJobs, format_speed, sanitize_job_name, write_layer_job
+from arcloop.inform.job import Instruction, Job, Motion, Position, format_job, split_position_name
+from arcloop.inform.parser import InformSyntaxError, parse_instruction, parse_job
+from arcloop.inform.validate import CheckResult, Issue, ValidationConfig, check_file, check_text, job_name_problem, validate
+from arcloop.inform.from_plan import layer_job_from_plan
+from arcloop.inform.writer import JobWriteError, LayerJob, WriterConfig, WrittenJobs, format_speed, sanitize_job_name, write_layer_job
 
 __all__ = ["Instruction", "Job", "Motion", "Position", "format_job", "split_position_name", "InformSyntaxError",
            "parse_instruction", "parse_job", "CheckResult", "Issue", "ValidationConfig", "check_file", "check_text",

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import dx200_constants as dx
-from .writer import JobWriteError, LayerJob
+from arcloop.dx200 import constants as dx
+from arcloop.inform.writer import JobWriteError, LayerJob
 
 
 def layer_job_from_plan(plan, layer: int, speeds: np.ndarray | None = None, name: str | None = None,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 
-from .job import KNOWN_OPS, MOTION_OPS, Instruction, Job, Motion, Position, split_position_name
+from arcloop.inform.job import KNOWN_OPS, MOTION_OPS, Instruction, Job, Motion, Position, split_position_name
 
 _POS_LINE = re.compile(r"^(C|BC|EC|P|BP|EX)(\d+)=(.*)$")
 _NUMBER = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")

@@ -14,10 +14,10 @@ import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .. import dx200_constants as dx
-from ..joint_limits import MachineLimits, load_machine_limits
-from .job import KNOWN_OPS, NPOS_KINDS, Job, split_position_name
-from .parser import InformSyntaxError, parse_job
+from arcloop.dx200 import constants as dx
+from arcloop.dx200.joint_limits import MachineLimits, load_machine_limits
+from arcloop.inform.job import KNOWN_OPS, NPOS_KINDS, Job, split_position_name
+from arcloop.inform.parser import InformSyntaxError, parse_job
 
 _NAME_OK = re.compile(r"^[A-Za-z0-9_\-]+$")
 

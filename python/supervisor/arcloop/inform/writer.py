@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import dx200_constants as dx
-from .job import Instruction, Job, Motion, Position, format_job
-from .parser import parse_job
-from .validate import ValidationConfig, job_name_problem, validate
+from arcloop.dx200 import constants as dx
+from arcloop.inform.job import Instruction, Job, Motion, Position, format_job
+from arcloop.inform.parser import parse_job
+from arcloop.inform.validate import ValidationConfig, job_name_problem, validate
 
 
 class JobWriteError(ValueError):

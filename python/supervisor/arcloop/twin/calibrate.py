@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plant import COLD, HOT, MeasurementNoise, Plant, PlantParams
+from arcloop.twin.plant import COLD, HOT, MeasurementNoise, Plant, PlantParams
 
 log = logging.getLogger("arcloop.twin.calibrate")
 
@@ -285,7 +285,7 @@ def tune_noise_by_simulation(params: PlantParams, runs: list[RealRun], bead_max_
     """Scales the measurement noise and picks the bead noise so the simulated closed-loop builds
     have the real builds' within-layer spread (the estimators above assume an open loop; in closed
     loop the controller feeds the noise back into the part)."""
-    from ..experiments import run_case
+    from arcloop.experiments.paper_cases import run_case
 
     real = {r.short: closed_loop_spread(r.error) for r in runs if r.short in ("CC", "CH")}
     if not real:
@@ -393,7 +393,7 @@ def cross_validation(runs: list[RealRun], dh_nom: np.ndarray, base: PlantParams,
                      out=print) -> dict:
     """Fit on two builds, predict the third's per-layer RMS error curve (free replay of its speeds,
     and a simulated build of its case with the controller in the loop)."""
-    from ..experiments import CASES_OF_RUN, run_case
+    from arcloop.experiments.paper_cases import CASES_OF_RUN, run_case
 
     cv: dict = {}
     show = [10, 25, 50, 75, 105]

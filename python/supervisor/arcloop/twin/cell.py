@@ -31,13 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from ..bus import Keys
-from ..config import CellConfig
-from ..paths import repo_path
-from .dx200_emulator import ArcEvent, Dx200Emulator
-from .calibrate import INTERLAYER_S
-from .plant import Plant, PlantParams
-from .renderer import Renderer, RendererConfig, Scene
+from arcloop.bus.session import Keys
+from arcloop.config.cell import CellConfig
+from arcloop.util.paths import repo_path
+from arcloop.twin.dx200.emulator import ArcEvent, Dx200Emulator
+from arcloop.twin.calibrate import INTERLAYER_S
+from arcloop.twin.plant import Plant, PlantParams
+from arcloop.twin.renderer import Renderer, RendererConfig, Scene
 
 log = logging.getLogger("arcloop.twin.cell")
 
@@ -62,7 +62,7 @@ class TwinSettings:
 class TwinCell:
     def __init__(self, cfg: CellConfig, plan: Any, params: PlantParams, session: Any,
                  state_to: tuple[str, int] | None, settings: TwinSettings, state_file: Path | None = None) -> None:
-        from .. import core
+        from arcloop import core
 
         self.cfg = cfg
         self.plan = plan

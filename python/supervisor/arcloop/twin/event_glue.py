@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .plant import LayerResult, Plant
-from .renderer import CellCameraView, FramePublisher, Renderer
+from arcloop.twin.plant import LayerResult, Plant
+from arcloop.twin.renderer import CellCameraView, FramePublisher, Renderer
 
 log = logging.getLogger("arcloop.twin.event_glue")
 

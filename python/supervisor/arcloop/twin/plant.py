@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_bytes as write_atomic
+from arcloop.util.atomic import write_bytes as write_atomic
 
-from .. import schema
-from ..schema import ConfigError, field
+from arcloop.config import schema
+from arcloop.config.schema import ConfigError, field
 
 log = logging.getLogger("arcloop.twin.plant")
 
@@ -137,7 +137,7 @@ def load_plant_params(path: str | Path) -> PlantParams:
 
 def default_plant_params() -> PlantParams:
     """The calibrated parameters in the repository's ``config/twin/plant.yaml`` (defaults if absent)."""
-    from ..paths import CONFIG_DIR
+    from arcloop.util.paths import CONFIG_DIR
 
     p = CONFIG_DIR / "twin" / "plant.yaml"
     return load_plant_params(p) if p.is_file() else PlantParams()

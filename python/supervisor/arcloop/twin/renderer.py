@@ -28,7 +28,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from ..frames import FLAG_ARC_ON, FLAG_ARC_VISIBLE, encode_frame
+from arcloop.bus.frames import FLAG_ARC_ON, FLAG_ARC_VISIBLE, encode_frame
 
 log = logging.getLogger("arcloop.twin.renderer")
 
@@ -91,7 +91,7 @@ def camera_model_projector(camera_model) -> Projector:
 
 def camera_model_from_cell(camera_cfg):
     """``arcloop.core.CameraModel`` of a cell config's ``camera:`` section (the daemon's model)."""
-    from .. import core  # type: ignore[attr-defined]
+    from arcloop import core
 
     c = camera_cfg
     return core.CameraModel(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy, distortion=list(c.distortion), width=c.width,
@@ -108,7 +108,7 @@ class CellCameraView:
     """
 
     def __init__(self, cell_model, camera_model, arc_offset_mm: float = 0.0) -> None:
-        from .. import core  # type: ignore[attr-defined]
+        from arcloop import core
 
         self._core = core
         self.cell = cell_model
@@ -261,7 +261,7 @@ class FramePublisher:
     def __init__(self, session, cell: str, block: bool = False) -> None:
         import zenoh
 
-        from ..bus import Keys
+        from arcloop.bus.session import Keys
 
         self.key = Keys(cell).camera_frame
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP

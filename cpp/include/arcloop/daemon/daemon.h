@@ -1,0 +1,76 @@
+#pragma once
+// The daemon's wiring: what arcloopd declares on the bus and the services it runs.
+// Construct with an open bus; Stop() (or destruction) undeclares everything.
+#include <atomic>
+#include <chrono>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <thread>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "arcloop/bus/bus.h"
+#include "arcloop/dx200/dx200_state.h"
+#include "arcloop/daemon/cell_config.h"
+#include "arcloop/daemon/camera_source.h"
+#include "arcloop/daemon/layer_monitor.h"
+#include "arcloop/daemon/speed_service.h"
+#include "arcloop/daemon/state_receiver.h"
+
+namespace arcloop::daemon {
+
+class Daemon {
+ public:
+  Daemon(const Daemon&) = delete;
+  Daemon& operator=(const Daemon&) = delete;
+
+  /// Declares the liveliness token arcloop/<cell>/alive/daemon and the queryables.
+  Daemon(Bus& bus, CellConfig config);
+  ~Daemon();
+
+  /// The JSON answered on arcloop/<cell>/daemon/status.
+  nlohmann::json Status() const;
+  /// Undeclares everything this daemon declared. Idempotent.
+  void Stop();
+  /// The UDP port the state stream is read on (controller.state_port; 0 picks one).
+  int state_port() const { return state_receiver_ ? state_receiver_->port() : 0; }
+
+ private:
+  // Camera model, cell model, measurement path and frame source from the config.
+  void StartMeasurement();
+  // Real-time: called on the state thread for every packet. Never blocks.
+  void OnState(double t_host_s, const Dx200State& state);
+  // Non-real-time: publishes robot state (<= 50 Hz) and stats (1 Hz).
+  void TelemetryLoop();
+
+  Bus& bus_;
+  CellConfig config_;
+  Keys keys_;
+  std::chrono::steady_clock::time_point started_;
+  std::vector<std::unique_ptr<Declaration>> declarations_;
+  std::unique_ptr<Publisher> robot_state_pub_;
+  std::unique_ptr<Publisher> stats_pub_;
+  SpeedService speed_service_;
+  std::unique_ptr<LayerMonitor> monitor_;        // before the receivers that feed it
+  std::unique_ptr<Declaration> frame_subscription_;
+  std::unique_ptr<CameraSource> camera_source_;
+  std::unique_ptr<StateReceiver> state_receiver_;
+  std::atomic<long> bad_frames_{0};
+
+  // Latest controller state: written by the state thread (try-lock: a busy slot skips one
+  // packet rather than block), read by the telemetry thread.
+  std::mutex latest_mu_;
+  Dx200State latest_;
+  double latest_t_{0.0};
+  long latest_seq_{0};
+
+  std::atomic<bool> stopping_{false};
+  std::mutex stop_mu_;
+  std::condition_variable stop_cv_;
+  std::thread telemetry_;
+};
+
+}  // namespace arcloop::daemon

@@ -1,0 +1,190 @@
+// SegmentAggregator on real flame tracks (fixtures/flame_tracks, RPI hot streaming run).
+#include "arcloop/height/segment_aggregator.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "arcloop/util/throw.h"
+
+namespace arcloop {
+namespace {
+
+struct Track {
+  int layer, job_line;
+  double x, y, z;
+};
+
+std::vector<Track> ReadTracks() {
+  std::ifstream in(std::string(ARCLOOP_TEST_DATA_DIR) + "/flame_tracks/hot_streaming_layers_0_1_50.csv");
+  std::vector<Track> rows;
+  std::string line;
+  std::getline(in, line);
+  while (std::getline(in, line)) {
+    Track t;
+    char c;
+    std::stringstream ss(line);
+    ss >> t.layer >> c >> t.job_line >> c >> t.x >> c >> t.y >> c >> t.z;
+    rows.push_back(t);
+  }
+  return rows;
+}
+
+constexpr int kSegments = 49;  // job lines 0..48 of the streaming run
+
+std::vector<SegmentHeight> AggregateLayer(const std::vector<Track>& rows, int layer,
+                                          const SegmentAggregatorOptions& o = {}) {
+  SegmentAggregator agg(kSegments, o);
+  for (const auto& t : rows) {
+    if (t.layer == layer) {
+      EXPECT_TRUE(agg.Add(t.job_line, t.z));
+    }
+  }
+  return agg.Finish();
+}
+
+TEST(SegmentAggregator, RealLayerCountsAndMissingSegments) {
+  const auto rows = ReadTracks();
+  ASSERT_EQ(rows.size(), 3481u);
+  for (int layer : {0, 1, 50}) {
+    std::map<int, int> n;  // independent count per job line
+    for (const auto& t : rows)
+      if (t.layer == layer) ++n[t.job_line];
+    const auto seg = AggregateLayer(rows, layer);
+    ASSERT_EQ(seg.size(), size_t(kSegments));
+    for (const auto& s : seg) {
+      const int expected = n.count(s.segment) ? n[s.segment] : 0;
+      EXPECT_EQ(s.total, expected) << layer << ":" << s.segment;
+      EXPECT_EQ(s.count + s.rejected, expected);
+      if (expected == 0) {
+        EXPECT_TRUE(s.missing);
+        EXPECT_TRUE(std::isnan(s.height));  // missing is NaN, never zero
+        EXPECT_EQ(s.count, 0);
+      }
+      if (!s.missing) {
+        EXPECT_GE(s.count, 5);
+        EXPECT_TRUE(std::isfinite(s.height));
+        EXPECT_GE(s.spread, 0);
+      }
+    }
+  }
+  // Layer 0 of the real run has no reading on job lines 0, 29, 30 and 31.
+  const auto base = AggregateLayer(rows, 0);
+  std::vector<int> missing;
+  for (const auto& s : base)
+    if (s.missing) missing.push_back(s.segment);
+  EXPECT_EQ(missing, (std::vector<int>{0, 29, 30, 31}));
+}
+
+TEST(SegmentAggregator, TooFewObservationsIsMissingNotZero) {
+  const auto rows = ReadTracks();
+  SegmentAggregatorOptions o;
+  o.min_count = 10;  // layer 0, job line 1 has 9 readings
+  const auto seg = AggregateLayer(rows, 0, o);
+  EXPECT_TRUE(seg[1].missing);
+  EXPECT_TRUE(std::isnan(seg[1].height));
+  EXPECT_EQ(seg[1].total, 9);
+  EXPECT_FALSE(std::isnan(seg[1].median));  // the readings are still summarised
+}
+
+TEST(SegmentAggregator, RejectsInjectedOutliersOnARealSegment) {
+  const auto rows = ReadTracks();
+  std::vector<double> z;
+  for (const auto& t : rows)
+    if (t.layer == 50 && t.job_line == 10) z.push_back(t.z);
+  ASSERT_GT(z.size(), 20u);
+  SegmentAggregator clean(1), dirty(1);
+  double plain_sum = 0;
+  for (double h : z) {
+    clean.Add(0, h);
+    dirty.Add(0, h);
+    plain_sum += h;
+  }
+  // Spatter and a reflection: readings 15 mm high and 20 mm low.
+  for (int i = 0; i < 5; ++i) {
+    dirty.Add(0, z[i] + 15.0);
+    dirty.Add(0, z[i] - 20.0);
+    plain_sum += 2 * z[i] - 5.0;
+  }
+  const SegmentHeight a = clean.Finish()[0], b = dirty.Finish()[0];
+  ASSERT_FALSE(a.missing);
+  ASSERT_FALSE(b.missing);
+  EXPECT_GE(b.rejected, 10);
+  EXPECT_NEAR(b.height, a.height, 0.1);
+  const double plain_mean = plain_sum / (z.size() + 10);
+  EXPECT_GT(std::abs(plain_mean - a.height), 10 * std::abs(b.height - a.height) + 0.5);
+}
+
+TEST(SegmentAggregator, RobustMeanOfGaussianNoiseWithOutliers) {
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 0.3);
+  SegmentAggregator agg(3);
+  for (int i = 0; i < 400; ++i) agg.Add(1, 12.5 + noise(rng));
+  for (int i = 0; i < 40; ++i) agg.Add(1, 30.0 + i);  // 9 % gross outliers
+  for (int i = 0; i < 4; ++i) agg.Add(2, 7.0);          // too few
+  const auto seg = agg.Finish();
+  EXPECT_TRUE(seg[0].missing);
+  EXPECT_EQ(seg[0].total, 0);
+  EXPECT_NEAR(seg[1].height, 12.5, 0.05);
+  EXPECT_NEAR(seg[1].spread, 0.3, 0.05);
+  EXPECT_GE(seg[1].rejected, 40);
+  EXPECT_LE(seg[1].rejected, 44);  // 3 scaled MADs drop ~0.3 % of the Gaussian ones
+  EXPECT_TRUE(seg[2].missing);
+  EXPECT_EQ(seg[2].count, 4);
+  EXPECT_DOUBLE_EQ(seg[2].median, 7.0);
+}
+
+TEST(SegmentAggregator, QualityGateOverflowAndRange) {
+  SegmentAggregatorOptions o;
+  o.max_per_segment = 8;
+  o.max_quality = 1.0;
+  SegmentAggregator agg(2, o);
+  for (int i = 0; i < 6; ++i) EXPECT_TRUE(agg.Add(0, 3.0 + 0.01 * i, 0.5));
+  EXPECT_TRUE(agg.Add(0, 100.0, 5.0));  // ray missed the torch axis by 5 mm: poor
+  EXPECT_TRUE(agg.Add(0, NAN));
+  for (int i = 0; i < 2; ++i) EXPECT_TRUE(agg.Add(0, 3.0));
+  EXPECT_FALSE(agg.Add(0, 3.0));  // storage full
+  EXPECT_FALSE(agg.Add(2, 3.0));
+  EXPECT_FALSE(agg.Add(-1, 3.0));
+  EXPECT_EQ(agg.overflow(), 1u);
+  EXPECT_EQ(agg.out_of_range(), 2u);
+  const auto seg = agg.Finish();
+  EXPECT_EQ(seg[0].poor, 2);
+  EXPECT_EQ(seg[0].count, 8);
+  EXPECT_EQ(seg[0].total, 11);
+  EXPECT_NEAR(seg[0].height, 3.01875, 1e-9);
+  agg.Reset();
+  EXPECT_EQ(agg.Finish()[0].total, 0);
+  EXPECT_THROW(SegmentAggregator(0), InvalidArgument);
+  o.reject_k = 0;
+  EXPECT_THROW(SegmentAggregator(1, o), InvalidArgument);
+}
+
+TEST(SegmentAggregator, BaseLayerOffsetCalibration) {
+  std::mt19937 rng(3);
+  std::normal_distribution<double> noise(0.0, 0.05);
+  std::vector<SegmentHeight> base(48);
+  for (int s = 0; s < 48; ++s) {
+    base[s].segment = s;
+    base[s].missing = false;
+    base[s].height = 4.0 + 0.7 + noise(rng);
+  }
+  base[5].height = 40.0;  // one bad segment
+  base[6].missing = true;
+  base[6].height = NAN;
+  const HeightOffsetCalibration c = CalibrateHeightOffset(base, 4.0);
+  EXPECT_NEAR(c.offset, 0.7, 0.03);
+  EXPECT_NEAR(c.spread, 0.05, 0.03);
+  EXPECT_EQ(c.segments, 47);
+  std::vector<SegmentHeight> few(base.begin(), base.begin() + 2);
+  EXPECT_THROW(CalibrateHeightOffset(few, 4.0), InvalidArgument);
+}
+
+}  // namespace
+}  // namespace arcloop

@@ -1,0 +1,1 @@
+"""arcloop.bus."""

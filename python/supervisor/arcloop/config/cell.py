@@ -1,0 +1,147 @@
+"""The cell config (``config/cell.yaml``): one schema for the supervisor and the daemon.
+
+The daemon loads its config through this module too (in its embedded interpreter), so
+both sides validate the same file the same way. See README "Config" for every key
+(``arcloop config schema`` prints them).
+"""
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from arcloop.config import schema
+from arcloop.config.schema import ConfigError, field
+
+_CELL_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
+
+
+@dataclass
+class ZenohConfig:
+    mode: str = field("peer", doc="Zenoh session mode.", choices=("peer", "client", "router"))
+    listen: list[str] = field(default_factory=list, doc="Endpoints to listen on, e.g. tcp/127.0.0.1:7447.")
+    connect: list[str] = field(default_factory=list, doc="Endpoints to connect to (a router or a peer).")
+    multicast_scouting: bool = field(False, doc="UDP multicast discovery; off for tests and isolated cells.")
+    retry_max_ms: int = field(1000, doc="Longest wait between attempts to (re)connect a connect endpoint (ms); "
+                              "the first retry is after 50 ms.", min=50)
+
+    def validate(self) -> None:
+        for name in ("listen", "connect"):
+            for i, ep in enumerate(getattr(self, name)):
+                if not _ENDPOINT.match(ep):
+                    raise ConfigError(f"{name}[{i}]: expected an endpoint like tcp/HOST:PORT, got {ep!r}")
+        if self.mode == "client" and not self.connect:
+            raise ConfigError("connect: a client session needs at least one endpoint to connect to")
+
+
+@dataclass
+class ControllerConfig:
+    kind: str = field("twin", doc="twin: the emulator started by the supervisor; dx200: a real controller.",
+                      choices=("twin", "dx200"))
+    host: str = field("127.0.0.1", doc="Controller address (FTP and port-80 commands).")
+    command_port: int = field(80, doc="TCP port of the remote command server (HOSTCTRL_REQUEST).", min=0, max=65535)
+    ftp_port: int = field(21, doc="FTP port for job upload.", min=0, max=65535)
+    ftp_user: str = field("ftp", doc="FTP user.")
+    ftp_password: str = field("", doc="FTP password.")
+    state_host: str = field("127.0.0.1", doc="Address the daemon binds to receive the UDP state stream.")
+    state_port: int = field(11000, doc="UDP port of the state stream (MotoPlus app sends here).", min=0, max=65535)
+    timeout_s: float = field(5.0, doc="Timeout of one controller request (s).", min=0.01)
+
+
+# The lab's OpenCV calibration of the FLIR A320 (DESIGN.md section 3), and the hand-eye of the
+# camera on the MA1440 flange (same as the URDF's camera link, urdf/cell.urdf).
+_A320_DISTORTION = [-0.666, 21.50, 0.0124, 4.6e-5, -284.7]
+_HAND_EYE_R = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+
+
+@dataclass
+class FrameSourceConfig:
+    kind: str = field("twin", doc="Where frames come from: twin (the digital twin's stream over Zenoh), files "
+                      "(a directory of PNG/TIFF frames), device (OpenCV VideoCapture index or path), gstreamer "
+                      "(an OpenCV GStreamer pipeline).", choices=("twin", "files", "device", "gstreamer"))
+    uri: str = field("", doc="files: directory or glob; device: index (e.g. '0') or /dev/videoN; gstreamer: "
+                     "the pipeline string; twin: unused.")
+    fps: float = field(30.0, doc="Nominal frame rate (Hz); files are replayed at this rate.", min=0.1, max=1000.0)
+    bit_depth: int = field(16, doc="16: raw counts (the A320's radiometric stream); 8: display-scaled grey.",
+                           choices=(8, 16))
+    rotation_deg: int = field(0, doc="Clockwise rotation the source applies to the sensor image; frames are "
+                              "rotated back before tracking (the lab's recorded frames: 90).",
+                              choices=(0, 90, 180, 270))
+    timestamp_offset_s: float = field(0.0, doc="Added to each frame's arrival time to get its exposure time on "
+                                      "the joint-state clock (s); calibrate for the camera's latency.",
+                                      min=-1.0, max=1.0)
+
+
+@dataclass
+class CameraConfig:
+    width: int = field(320, doc="Sensor width (px, native orientation).", min=1, max=4096)
+    height: int = field(240, doc="Sensor height (px, native orientation).", min=1, max=4096)
+    fx: float = field(749.40, doc="Focal length along u (px).", min=1e-6)
+    fy: float = field(751.47, doc="Focal length along v (px).", min=1e-6)
+    cx: float = field(159.93, doc="Principal point u (px; pixel centres at integers).")
+    cy: float = field(146.52, doc="Principal point v (px).")
+    distortion: list[float] = field(default_factory=lambda: list(_A320_DISTORTION),
+                                    doc="OpenCV distortion [k1, k2, p1, p2, k3]; all zero = ideal pinhole.")
+    hand_eye_rotation: list[list[float]] = field(default_factory=lambda: [list(r) for r in _HAND_EYE_R],
+                                                 doc="R_FC: camera axes (columns x_C, y_C, z_C) in the MA1440 "
+                                                 "flange frame, 3x3 row-major; orthonormal, det +1.")
+    hand_eye_translation_mm: list[float] = field(default_factory=lambda: [0.0, 0.0, 80.0],
+                                                 doc="p_FC: camera optical centre in the MA1440 flange frame (mm).")
+    source: FrameSourceConfig = field(default_factory=FrameSourceConfig, doc="The frame source.")
+
+    def validate(self) -> None:
+        if len(self.distortion) != 5:
+            raise ConfigError(f"distortion: expected 5 values [k1, k2, p1, p2, k3], got {len(self.distortion)}")
+        if len(self.hand_eye_translation_mm) != 3:
+            raise ConfigError(f"hand_eye_translation_mm: expected 3 values, got {len(self.hand_eye_translation_mm)}")
+        R = self.hand_eye_rotation
+        if len(R) != 3 or any(len(row) != 3 for row in R):
+            raise ConfigError("hand_eye_rotation: expected a 3x3 matrix (3 rows of 3 numbers)")
+        cols = [[R[i][j] for i in range(3)] for j in range(3)]
+        for i in range(3):
+            for j in range(3):
+                dot = sum(a * b for a, b in zip(cols[i], cols[j]))
+                if abs(dot - (1.0 if i == j else 0.0)) > 1e-6:
+                    raise ConfigError("hand_eye_rotation: not orthonormal (columns must be unit and orthogonal)")
+        det = (R[0][0] * (R[1][1] * R[2][2] - R[1][2] * R[2][1]) - R[0][1] * (R[1][0] * R[2][2] - R[1][2] * R[2][0])
+               + R[0][2] * (R[1][0] * R[2][1] - R[1][1] * R[2][0]))
+        if det < 0:
+            raise ConfigError("hand_eye_rotation: determinant is -1 (a reflection, not a rotation)")
+
+    def hand_eye_matrix(self) -> list[list[float]]:
+        """X_FC as a 4x4 row-major matrix (mm)."""
+        R, p = self.hand_eye_rotation, self.hand_eye_translation_mm
+        return [list(R[0]) + [p[0]], list(R[1]) + [p[1]], list(R[2]) + [p[2]], [0.0, 0.0, 0.0, 1.0]]
+
+
+@dataclass
+class CellConfig:
+    cell: str = field("twin", doc="Cell name: the <cell> in every Zenoh key arcloop/<cell>/...")
+    zenoh: ZenohConfig = field(default_factory=ZenohConfig, doc="Zenoh session.")
+    controller: ControllerConfig = field(default_factory=ControllerConfig, doc="The DX200 controller.")
+    urdf: str = field("urdf/cell.urdf", doc="The cell URDF (relative to the repository or absolute).")
+    camera: CameraConfig = field(default_factory=CameraConfig, doc="The IR camera: intrinsics, distortion, "
+                                 "hand-eye on the MA1440 flange, frame source.")
+
+    def validate(self) -> None:
+        if not _CELL_NAME.match(self.cell):
+            raise ConfigError(f"cell: expected letters, digits, '_' or '-', got {self.cell!r}")
+
+
+def load_cell_config(path: str | Path, override: dict | None = None) -> CellConfig:
+    """Loads and validates a cell config; raises ConfigError naming the file and key."""
+    return schema.load(CellConfig, path, override)
+
+
+def cell_config_json(path: str) -> str:
+    """The resolved config as JSON with its digest: what the daemon reads (one schema)."""
+    cfg = load_cell_config(path)
+    data = schema.to_dict(cfg)
+    data["_digest"] = schema.digest(cfg)
+    data["_source"] = str(Path(path).resolve())
+    from arcloop.util.paths import repo_path
+
+    data["_urdf"] = str(repo_path(cfg.urdf))
+    return json.dumps(data)

@@ -1,0 +1,32 @@
+"""Where the repository's files are (config/, urdf/, the daemon), for a source checkout."""
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[4]
+CONFIG_DIR = REPO / "config"
+URDF_DIR = REPO / "urdf"
+
+
+def repo_path(p: str | Path) -> Path:
+    """An absolute path: as given if absolute or existing, else relative to the repository."""
+    path = Path(p)
+    if path.is_absolute() or path.exists():
+        return path.resolve()
+    return REPO / path
+
+
+def daemon_executable() -> Path:
+    """arcloopd: $ARCLOOPD, else the venv's bin/arcloopd, else the build tree's, else PATH."""
+    env = os.environ.get("ARCLOOPD")
+    candidates = [Path(env)] if env else []
+    candidates += [REPO / ".venv" / "bin" / "arcloopd", REPO / "build" / "arcloopd"]
+    for c in candidates:
+        if c.is_file() and os.access(c, os.X_OK):
+            return c
+    found = shutil.which("arcloopd")
+    if found:
+        return Path(found)
+    raise FileNotFoundError("arcloopd not found: run `make setup` or set ARCLOOPD")
