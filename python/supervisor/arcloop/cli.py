@@ -38,14 +38,6 @@ def _common(parser: argparse.ArgumentParser) -> None:
                         help=f"the cell config (default: {DEFAULT_CELL_CONFIG})")
 
 
-class _LazyCommand:
-    def __init__(self, module: str) -> None:
-        self.module = module
-
-    def load(self):
-        return importlib.import_module(self.module)
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="arcloop", description="arcloop: closed-loop WAAM cell controller")
     _common(parser)

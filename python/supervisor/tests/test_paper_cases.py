@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from arcloop.cli import main
-from arcloop.experiments.paper_cases import CASES, nominal_tube_plan, run_case, solve_speeds
+from arcloop.experiments.inprocess import InProcessCell
+from arcloop.experiments.paper_cases import CASES, planned_tube, run_case
 from arcloop.twin.calibrate import per_layer_rmse, read_run
 from arcloop.twin.plant import COLD, HOT
 from conftest import FIXTURES
@@ -31,24 +32,41 @@ def full():
     return {c: run_case(c, layers=105, seed=i) for i, c in enumerate(CASES)}
 
 
-def test_nominal_plan_matches_the_lab_geometry():
-    plan = nominal_tube_plan(10)
+def test_planned_tube_matches_the_lab_geometry():
+    plan = planned_tube(10)
     assert np.degrees(plan.theta_rad) == pytest.approx(0.42743, abs=1e-4)
     assert plan.dh_nom.max() == pytest.approx(1.859, abs=2e-3) and plan.dh_nom.min() == pytest.approx(1.486, abs=2e-3)
-    # the same plan as the real open-loop build: its speeds are f_hot^-1(dh_nom)
+    # the same envelope as the real open-loop build (its speeds are f_hot^-1 of the lab's increments,
+    # 48 segments where the planner has 50): the same extremes and mean
     oh = read_run(FIX / "open_loop_hot_model.csv")
     real_dh = HOT.dh(oh.speed[0])
-    assert np.abs(np.sort(real_dh) - np.sort(plan.dh_nom)).max() < 0.01
+    assert real_dh.max() == pytest.approx(plan.dh_nom.max(), abs=0.01)
+    assert real_dh.min() == pytest.approx(plan.dh_nom.min(), abs=0.01)
+    assert real_dh.mean() == pytest.approx(plan.dh_nom.mean(), abs=0.01)
 
 
-def test_speed_solver_stand_in_against_closed_form():
-    """Unconstrained, no smoothing: the solution is the model's inverse."""
+def test_in_process_daemon_solves_with_the_core_optimizer_against_closed_form():
+    """Unconstrained, no smoothing: the in-process speed plan is the model's inverse; bounded, within bounds."""
+    from arcloop.loop.control_law import corrected_targets, speed_request
+
+    cell = InProcessCell(plant=None, plan=None, interlayer_s=0.0)   # the speed service needs no plant
     target = np.linspace(1.5, 1.9, 48)
-    v, ok = solve_speeds(target, COLD, 0.5, 50.0, 0.0, np.full(48, 8.0))
-    assert ok
-    np.testing.assert_allclose(v, COLD.speed(target), rtol=1e-4)
-    v2, _ = solve_speeds(target, COLD, 3.0, 17.0, 0.11, COLD.speed(target))
-    assert np.all(v2 >= 3.0) and np.all(v2 <= 17.0)
+    t = corrected_targets(target, np.zeros(48))
+    ans = cell.speed_plan(speed_request(t, np.full(48, 8.0), COLD.a, COLD.b, 0.5, 50.0, 0.0))
+    assert ans["converged"]
+    np.testing.assert_allclose(ans["v"], COLD.speed(target), rtol=1e-4)
+    ans2 = cell.speed_plan(speed_request(t, COLD.speed(target), COLD.a, COLD.b, 3.0, 17.0, 0.11))
+    assert np.all(np.asarray(ans2["v"]) >= 3.0) and np.all(np.asarray(ans2["v"]) <= 17.0)
+
+
+def test_in_process_case_runs_the_real_sequencer_and_records_every_layer():
+    """run_case drives arcloop.loop.sequencer.Sequencer: layer 1 nominal, then corrected speeds."""
+    r = run_case("CH", layers=6, seed=3)
+    assert r.rmse_mm.shape == (6,) and r.speeds.shape == (6, 50)
+    plan = planned_tube(6)
+    np.testing.assert_allclose(r.speeds[0], np.clip(HOT.speed(plan.dh_nom), 3.0, 17.0))
+    assert not np.allclose(r.speeds[1], r.speeds[0])
+    assert np.all((r.speeds >= 3.0 - 1e-9) & (r.speeds <= 17.0 + 1e-9))
 
 
 def test_four_cases_have_the_real_runs_character(full):
@@ -166,7 +184,7 @@ def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
             self.opts = opts
 
         def run(self):
-            paused = self.opts.mode == "open" and self.opts.model == "cold"
+            paused = self.opts.loop["mode"] == "open" and self.opts.model == "cold"
             rep = {"completed_layers": 3 if paused else 4, "max_rmse_mm": 2.5, "final_rmse_mm": 2.0,
                    "layers": [], "pauses": [reason] if paused else []}
             self.opts.out.mkdir(parents=True, exist_ok=True)
@@ -188,8 +206,9 @@ def test_standoff_pauses_or_is_recorded(tmp_path, pause):
     and the build goes on (what `paper-cases --through-standoff` asks of `arcloop build`)."""
     from types import SimpleNamespace
 
+    from arcloop.loop.sequencer import Paused, Sequencer
+    from arcloop.loop.settings import LoopSettings
     from arcloop.loop.store import BuildStore
-    from arcloop.loop.sequencer import LoopSettings, Paused, Sequencer
 
     n, layers = 5, 4
     store = BuildStore.create(tmp_path / "build.sqlite", {"mode": "open"})
@@ -208,7 +227,8 @@ def test_standoff_pauses_or_is_recorded(tmp_path, pause):
     def write_job(i, pl, v):
         return SimpleNamespace(main=f"P_L{i:03d}", files={f"P_L{i:03d}.JBI": "x"}, segment_lines=[])
 
-    settings = LoopSettings(mode="open", a=-0.37, b=1.215, v_min=3.0, v_max=17.0, pause_on_standoff=pause)
+    settings = LoopSettings(mode="open", a=-0.37, b=1.215, v_min_mm_s=3.0, v_max_mm_s=17.0,
+                            pause_on_standoff=pause)
     seq = Sequencer(store, plan, controller, daemon, settings, write_job, twin=twin)
     if pause:
         with pytest.raises(Paused, match="stand-off"):

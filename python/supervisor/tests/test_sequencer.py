@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from arcloop.loop.store import BuildStore
-from arcloop.loop.sequencer import LoopSettings, Paused, Sequencer
+from arcloop.loop.sequencer import Paused, Sequencer
+from arcloop.loop.settings import LoopSettings
 
 N = 6
 
@@ -70,7 +71,7 @@ def _store(tmp_path):
     return store
 
 
-SETTINGS = LoopSettings(mode="closed", a=-0.37, b=1.215, v_min=3.0, v_max=17.0)
+SETTINGS = LoopSettings(mode="closed", a=-0.37, b=1.215, v_min_mm_s=3.0, v_max_mm_s=17.0)
 
 
 def test_closed_loop_sends_corrected_targets_and_completes(tmp_path):

@@ -20,9 +20,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="the build folder (build.sqlite, plan, report)")
     p.add_argument("--resume", metavar="DIR", help="continue the build in DIR at its first unfinished layer")
     p.add_argument("--layers", type=int, default=None, help="build only the first N layers (a shortened part)")
-    p.add_argument("--beta", type=float, default=0.11, help="smoothness weight of the speed profile (lab: 0.11)")
-    p.add_argument("--v-min", type=float, default=3.0, help="slowest torch speed (mm/s)")
-    p.add_argument("--v-max", type=float, default=17.0, help="fastest torch speed (mm/s)")
+    # loop settings: default < process YAML < these options (arcloop.loop.settings)
+    p.add_argument("--beta", type=float, default=None,
+                   help="smoothness weight of the speed profile (default: the process YAML's, else 0.11, the lab's)")
+    p.add_argument("--v-min", type=float, default=None,
+                   help="slowest torch speed (mm/s; default: the process YAML's v_min_mm_s)")
+    p.add_argument("--v-max", type=float, default=None,
+                   help="fastest torch speed (mm/s; default: the process YAML's v_max_mm_s)")
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
@@ -32,12 +36,12 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from arcloop.loop.build import Build, BuildOptions
-    from arcloop.loop.store import StoreError
+    from arcloop.loop.cells import TwinOptions
     from arcloop.loop.sequencer import Paused
+    from arcloop.loop.store import StoreError
 
     if args.resume:
-        out = Path(args.resume)
-        opts = BuildOptions(part="", cell="", mode="", model="", out=out)
+        opts = BuildOptions(part="", out=Path(args.resume))
     else:
         if not args.part or not args.out:
             print("arcloop build: error: PART and --out are required (or --resume DIR)", file=sys.stderr)
@@ -45,9 +49,10 @@ def run(args: argparse.Namespace) -> int:
         if args.layers is not None and args.layers < 1:
             print("arcloop build: error: --layers must be >= 1", file=sys.stderr)
             return 2
-        opts = BuildOptions(part=args.part, cell=args.cell, mode=args.mode, model=args.model, out=Path(args.out),
-                            layers=args.layers, beta=args.beta, v_min=args.v_min, v_max=args.v_max,
-                            time_scale=args.time_scale, fps=args.fps, seed=args.seed)
+        opts = BuildOptions(part=args.part, out=Path(args.out), cell=args.cell, model=args.model, layers=args.layers,
+                            loop={"mode": args.mode, "beta": args.beta, "v_min_mm_s": args.v_min,
+                                  "v_max_mm_s": args.v_max},
+                            twin=TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed))
     try:
         return Build(opts, resume=bool(args.resume)).run()
     except StoreError as e:

@@ -26,8 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from arcloop.loop.build import Build, BuildOptions
-    from arcloop.util.paths import CONFIG_DIR
+    from arcloop.loop.cells import TwinOptions
     from arcloop.loop.sequencer import Paused
+    from arcloop.util.paths import CONFIG_DIR
 
     out = Path(args.out)
     if (out / "build.sqlite").exists():
@@ -36,8 +37,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"arcloop demo: {args.mode}-loop build of {part.name} with the hot model against the twin -> {out}/")
     t0 = time.monotonic()
     try:
-        rc = Build(BuildOptions(part=str(part), cell="twin", mode=args.mode, model="hot", out=out,
-                                layers=args.layers, time_scale=args.time_scale), resume=False).run()
+        rc = Build(BuildOptions(part=str(part), out=out, cell="twin", model="hot", layers=args.layers,
+                                loop={"mode": args.mode}, twin=TwinOptions(time_scale=args.time_scale)),
+                   resume=False).run()
     except Paused as p:
         print(f"arcloop demo: the build did not start: {p}")
         return 3

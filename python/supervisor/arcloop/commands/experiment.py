@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     from arcloop.experiments.paper_cases import CASES, default_part, planned_tube, plot_rmse, run_case, run_case_build
     from arcloop.twin.calibrate import SHORT, per_layer_rmse, read_run
     from arcloop.twin.plant import default_plant_params, load_plant_params, write_atomic
-    from arcloop.commands.twin import _default_data
+    from arcloop.util.paths import REAL_RUNS_DIR
 
     log = logging.getLogger("arcloop.experiments")
     min_layers = 2
@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     write_atomic(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
 
     real = {}
-    data = _default_data()
+    data = REAL_RUNS_DIR
     n_angled = max((r.rmse_mm.size for r in results.values()), default=0)
     for name, short in SHORT.items():
         f = data / f"{name}.csv"

@@ -26,6 +26,9 @@ class ProcessConfig:
     v_max_mm_s: float = field(doc="Highest torch speed the planner and optimiser may command (mm/s).", min=0.1)
     wire: str = field("ER4043", doc="Wire alloy.")
     feed_ipm: float = field(160.0, doc="Wire feed rate the model holds for (inch/min).", min=1.0)
+    beta: float | None = field(None, doc="Smoothness weight of the speed profile ((mm/s)^-2) for this process; "
+                                         "default 0.11, the lab's (the loop's settings: arcloop.loop.settings).",
+                               min=0.0)
     source: str = field("", doc="Where the model comes from (data file, fit, lab).")
     a_stderr: float | None = field(None, doc="Standard error of a from the fit, if known.")
     b_stderr: float | None = field(None, doc="Standard error of b from the fit, if known.")

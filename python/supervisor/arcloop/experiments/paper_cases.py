@@ -1,26 +1,23 @@
-"""The published study's four cases on the 45 degree tube, run in-process against the twin's plant.
+"""The published study's four cases on the 45 degree tube, against the twin's plant.
 
 OC / OH: open loop, nominal speeds from the cold / hot model. CC / CH: closed loop, each
 layer's speeds solved from the previous layer's measured heights with the cold / hot model
-(DESIGN.md section 1: ``dh_d[i] = dh_nom[i] - e[i-1]``, minimise
-``||dh_d - f(v)||^2 + beta ||D v||^2`` within ``[v_min, v_max]``, nominal speeds as the
-initial guess, falling back to them when the solver fails).
+(the control law of :mod:`arcloop.loop.control_law`, DESIGN.md section 1).
 
-Two ways to run a case:
+Both ways to run a case drive the same :class:`arcloop.loop.sequencer.Sequencer`:
 
 - :func:`run_case_build` (the default of ``arcloop experiment paper-cases``): the real loop, the
   same as ``arcloop build PART --cell twin --mode open|closed --model cold|hot``: the daemon
   arcloopd, the twin cell process (DX200 emulator, plant, IR camera) and the supervisor over
   Zenoh and the DX200 protocols, one build folder (build.sqlite, report.json) per case. Its
   figures are read back from the case's ``report.json``.
-- :func:`run_case` (``--in-process``): the plant, planner and optimizer driven directly, no
-  daemon, no camera (about a second per case; used by the fast tests).
+- :func:`run_case` (``--in-process``): the sequencer against in-process fakes of the controller
+  and the daemon around the plant (:mod:`arcloop.experiments.inprocess`), an in-memory build
+  store, the core optimizer: no processes, no camera (about a second per case; used by the twin's
+  calibration and the fast tests).
 
-The part is ``config/parts/bent_tube_45_lab_seam.yaml`` (:data:`DEFAULT_PART`): the demo tube
-with the seam where the lab had it. In-process, the nominal plan comes from the project's planner
-(:func:`planned_tube`) and the speeds from the project's optimizer
-(``arcloop.core.solve_speed_profile``, :func:`solve_speeds`); the closed-form geometry
-(:func:`nominal_tube_plan`) and SciPy's L-BFGS-B remain as the fallbacks/references.
+The part is ``config/parts/bent_tube_45_lab_seam.yaml`` (:func:`default_part`): the demo tube
+with the seam where the lab had it; its nominal plan comes from the project's planner.
 """
 from __future__ import annotations
 
@@ -32,67 +29,26 @@ from pathlib import Path
 
 import numpy as np
 
-from arcloop.twin.plant import COLD, HOT, Plant, PlantParams, PowerLaw, default_plant_params
+from arcloop.experiments.inprocess import InProcessCell, TubeLayers, TubePlan
+from arcloop.loop.sequencer import Sequencer
+from arcloop.loop.settings import DEFAULT_BETA, LoopSettings
+from arcloop.loop.store import BuildStore
+from arcloop.twin.calibrate import INTERLAYER_S
+from arcloop.twin.plant import COLD, HOT, Plant, PlantParams, default_plant_params
 
 log = logging.getLogger("arcloop.experiments")
 
 CASES = ("OC", "OH", "CC", "CH")
 CASES_OF_RUN = {"OH": "OH", "CC": "CC", "CH": "CH", "OC": "OC"}
 CASE_MODES = {"OC": ("open", "cold"), "OH": ("open", "hot"), "CC": ("closed", "cold"), "CH": ("closed", "hot")}
-INTERLAYER_S = 10.0          # torch return / positioner move between layers (arc off), s
-
-
-@dataclass
-class TubePlan:
-    """The nominal plan of an angled-layer tube in the flattened frame (mm).
-
-    dh_nom[k]: target increment of segment k (same every layer); desired height of layer i
-    (1-based) is ``i * dh_nom``; direction alternates, +1 first.
-    """
-
-    dh_nom: np.ndarray
-    segment_length_mm: np.ndarray
-    layers: int
-    theta_rad: float
-
-    @property
-    def n_segments(self) -> int:
-        return self.dh_nom.size
-
-    def desired(self, layer: int) -> np.ndarray:
-        return layer * self.dh_nom
-
-    directions: np.ndarray | None = None   # per layer (1-based layer i at [i-1]); default alternating, +1 first
-
-    def direction(self, layer: int) -> int:
-        if self.directions is not None:
-            return int(self.directions[layer - 1])
-        return 1 if layer % 2 == 1 else -1
-
-
-def nominal_tube_plan(layers: int = 105, diameter_mm: float = 50.0, dh_max: float = 1.859, dh_min: float = 1.486,
-                      points: int = 50, segments: int = 48) -> TubePlan:
-    """Closed-form angled-layer geometry (DESIGN.md section 2), stand-in for ``arcloop.planner``.
-
-    Points on the tube's circle, phase chosen so the seam (segment 0) is next to the thin
-    (inner) side as in the real builds; a point's target increment is its distance to the
-    rotation axis times sin(theta).
-    """
-    theta = float(np.arcsin((dh_max - dh_min) / diameter_mm))
-    por = dh_max / np.tan(theta) - diameter_mm / 2
-    r = diameter_mm / 2
-    phi = np.pi + 2 * np.pi * (np.arange(segments) + 1.0) / points     # segment end points
-    dist = por + r * np.cos(phi)
-    dh = dist * np.sin(theta)
-    chord = 2 * r * np.sin(np.pi / points)
-    return TubePlan(dh, np.full(segments, chord), layers, theta)
 
 
 @functools.lru_cache(maxsize=4)
 def _plan(part_file: str):
-    from arcloop.util.paths import CONFIG_DIR
-    from arcloop.plan.planner import load_part, plan_part
+    from arcloop.config.part import load_part
     from arcloop.config.process import load_process
+    from arcloop.plan.planner import plan_part
+    from arcloop.util.paths import CONFIG_DIR
 
     part = load_part(part_file)
     process = load_process(CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml")
@@ -117,67 +73,15 @@ def planned_tube(layers: int | None = None, part_file: str | Path | None = None)
     n_layers = int(angled.sum()) if layers is None else min(int(layers), int(angled.sum()))
     pts = plan.path_xy
     chord = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
-    tp = TubePlan(dh[0].copy(), chord, n_layers, float(plan.layer_angle_rad))
-    tp.directions = np.asarray(plan.directions[angled][:n_layers], int)
-    return tp
-
-
-def default_plan(layers: int | None, part_file: str | Path | None = None) -> TubePlan:
-    """The planner's tube when it is available, else the closed-form stand-in."""
-    try:
-        return planned_tube(layers, part_file)
-    except ImportError:
-        log.info("arcloop.planner not available: closed-form tube geometry")
-        return nominal_tube_plan(105 if layers is None else layers)
-
-
-def solve_speeds(dh_target: np.ndarray, model: PowerLaw, v_min: float, v_max: float, beta: float,
-                 v0: np.ndarray, reference: bool = False) -> tuple[np.ndarray, bool]:
-    """Speed profile for the targets: ``arcloop.core.solve_speed_profile`` (the project's optimizer)
-    when built, else SciPy's L-BFGS-B (what the lab used). Returns (speeds, ok)."""
-    solver = None
-    if not reference:
-        try:
-            from arcloop import core
-            solver = getattr(core, "solve_speed_profile", None)
-        except ImportError:
-            solver = None
-    if solver is not None:
-        return _solve_core(solver, dh_target, model, v_min, v_max, beta, v0)
-    from scipy.optimize import minimize
-
-    c = float(np.exp(model.b))
-    a = model.a
-
-    def fun(v):
-        r = dh_target - c * v ** a
-        dv = np.diff(v)
-        g = -2 * r * a * c * v ** (a - 1)
-        g[:-1] -= 2 * beta * dv
-        g[1:] += 2 * beta * dv
-        return float(r @ r + beta * dv @ dv), g
-
-    x0 = np.clip(v0, v_min, v_max)
-    res = minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=[(v_min, v_max)] * x0.size,
-                   options={"maxiter": 500, "ftol": 1e-12, "gtol": 1e-9})
-    ok = bool(res.success) and np.all(np.isfinite(res.x))
-    return (np.clip(res.x, v_min, v_max) if ok else x0), ok
-
-
-def _solve_core(solver, dh_target, model, v_min, v_max, beta, v0):
-    res = solver(np.asarray(dh_target, float), model.a, model.b, v_min, v_max, beta,
-                 v0=np.clip(np.asarray(v0, float), v_min, v_max))
-    v = np.asarray(res.v, dtype=float)
-    # the lab fell back to the nominal speeds when the optimiser failed; "solved_inaccurate" is kept
-    ok = bool(np.all(np.isfinite(v)) and str(res.status).startswith("solved"))
-    return (v if ok else np.clip(v0, v_min, v_max)), ok
+    return TubePlan(dh[0].copy(), chord, n_layers, float(plan.layer_angle_rad),
+                    np.asarray(plan.directions[angled][:n_layers], int))
 
 
 @dataclass
 class CaseSettings:
-    v_min: float = 3.0          # mm/s (the closed-loop bounds of the study)
-    v_max: float = 17.0
-    beta: float = 0.11
+    v_min_mm_s: float = 3.0          # the closed-loop bounds of the study
+    v_max_mm_s: float = 17.0
+    beta: float = DEFAULT_BETA
     interlayer_s: float = INTERLAYER_S
 
 
@@ -199,40 +103,35 @@ class CaseResult:
 
 def run_case(case: str, layers: int = 105, params: PlantParams | None = None, seed: int = 0,
              plan: TubePlan | None = None, settings: CaseSettings | None = None) -> CaseResult:
-    """Builds the tube with one of the four cases against a fresh plant."""
+    """Builds the tube with one of the four cases against a fresh plant, through the real sequencer."""
     if case not in CASES:
         raise ValueError(f"case: expected one of {CASES}, got {case!r}")
     params = params or default_plant_params()
     s = settings or CaseSettings()
-    plan = plan or default_plan(layers)
+    plan = plan or planned_tube(layers)
     layers = min(layers, plan.layers)
-    model = COLD if case[1] == "C" else HOT
-    closed = case[0] == "C"
+    mode, model_name = CASE_MODES[case]
+    model = COLD if model_name == "cold" else HOT
     v_nom = model.speed(plan.dh_nom)
-    if closed:
-        v_nom = np.clip(v_nom, s.v_min, s.v_max)
-    plant = Plant(params, plan.n_segments, plan.segment_length_mm, seed=seed)
+    if mode == "closed":
+        v_nom = np.clip(v_nom, s.v_min_mm_s, s.v_max_mm_s)
     n = plan.n_segments
-    meas_err = np.zeros((layers, n))
-    true_err = np.zeros((layers, n))
-    speeds = np.zeros((layers, n))
-    flagged, failures = [], 0
-    e_prev = None
-    for i in range(1, layers + 1):
-        v = v_nom
-        if closed and e_prev is not None:
-            v, ok = solve_speeds(plan.dh_nom - e_prev, model, s.v_min, s.v_max, s.beta, v_nom)
-            failures += 0 if ok else 1
-        if i > 1:
-            plant.cool(s.interlayer_s)
-        res = plant.deposit_layer(v, plan.direction(i), planned_surface_mm=plan.desired(i - 1))
-        measured = plant.measure(direction=plan.direction(i))
-        speeds[i - 1] = v
-        true_err[i - 1] = res.height_mm - plan.desired(i)
-        meas_err[i - 1] = measured - plan.desired(i)
-        e_prev = meas_err[i - 1]
-        if res.flagged:
-            flagged.append(i)
+    cell = InProcessCell(Plant(params, n, plan.segment_length_mm, seed=seed), plan, s.interlayer_s)
+    source = TubeLayers(plan, v_nom)
+    source.layers = layers
+    # every layer is recorded: a case never pauses (the open-loop cases run past the stand-off limit
+    # as the real open-loop run did, and the plant's measurements have no missing segment)
+    loop = LoopSettings(mode=mode, a=model.a, b=model.b, v_min_mm_s=s.v_min_mm_s, v_max_mm_s=s.v_max_mm_s,
+                        beta=s.beta, missing_fraction_max=1.0, pause_on_standoff=False)
+    with BuildStore.in_memory({"mode": mode, "case": case}) as store:
+        store.save_plan(np.array([plan.desired(i + 1) for i in range(layers)]), np.tile(plan.dh_nom, (layers, 1)),
+                        np.tile(v_nom, (layers, 1)), np.array([plan.direction(i + 1) for i in range(layers)]))
+        Sequencer(store, source, cell, cell, loop, cell.write_job, twin=cell).run()
+        meas_err = np.array([store.heights(i)["error_mm"] for i in range(layers)])
+        speeds = np.array([store.layer(i).v_cmd for i in range(layers)])
+        failures = len(store.events("solver_fallback"))
+    true_err = np.array([r.height_mm - plan.desired(i + 1) for i, r in enumerate(cell.results)])
+    flagged = [i + 1 for i, r in enumerate(cell.results) if r.flagged]
     rmse = np.sqrt(np.mean(meas_err ** 2, axis=1))
     return CaseResult(case, rmse, np.sqrt(np.mean(true_err ** 2, axis=1)), np.max(np.abs(meas_err), axis=1),
                       speeds, meas_err, flagged, failures)
@@ -279,8 +178,9 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
     and the build goes on, as the real open-loop run did (its weld oxidised).
     """
     from arcloop.loop.build import Build, BuildOptions
-    from arcloop.plan.planner import Plan
+    from arcloop.loop.cells import TwinOptions
     from arcloop.loop.sequencer import Paused
+    from arcloop.plan.plan import Plan
 
     if case not in CASES:
         raise ValueError(f"case: expected one of {CASES}, got {case!r}")
@@ -289,9 +189,10 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
         raise ValueError(f"{out / 'build.sqlite'} exists: the case folder already holds a build (choose a new --out)")
     s = settings or CaseSettings()
     mode, model = CASE_MODES[case]
-    opts = BuildOptions(part=str(part or default_part()), cell="twin", mode=mode, model=model, out=out,
-                        layers=layers, beta=s.beta, v_min=s.v_min, v_max=s.v_max, time_scale=time_scale, seed=seed,
-                        pause_on_standoff=pause_on_standoff, missing_fraction_max=missing_fraction_max)
+    opts = BuildOptions(part=str(part or default_part()), out=out, cell="twin", model=model, layers=layers,
+                        loop={"mode": mode, "beta": s.beta, "v_min_mm_s": s.v_min_mm_s, "v_max_mm_s": s.v_max_mm_s,
+                              "pause_on_standoff": pause_on_standoff, "missing_fraction_max": missing_fraction_max},
+                        twin=TwinOptions(time_scale=time_scale, seed=seed))
     paused = failed = None
     log.info("%s: arcloop build %s --cell twin --mode %s --model %s --out %s", case, opts.part, mode, model, out)
     try:
@@ -318,8 +219,6 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
         rmse = np.array([np.nan if r is None else r for _, r in sorted(rows)], float)
     standoff: list[int] = []
     if (out / "build.sqlite").is_file():
-        from arcloop.loop.store import BuildStore
-
         with BuildStore.open(out / "build.sqlite") as store:
             standoff = sorted({int(ev["layer"]) for ev in store.events("standoff") if ev.get("layer") is not None})
     return BuildCaseResult(case, out, code, report, rmse, base, paused, failed, standoff)

@@ -15,12 +15,15 @@ from __future__ import annotations
 import logging
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 
+from arcloop.loop.control_law import certified_speeds, corrected_targets, speed_request
+from arcloop.loop.settings import LoopSettings
 from arcloop.loop.store import BuildStore
 
 log = logging.getLogger("arcloop.sequencer")
@@ -30,31 +33,49 @@ class Paused(RuntimeError):
     """The build stopped on purpose; the message says why and what to do."""
 
 
-@dataclass
-class LoopSettings:
-    mode: str                      # "open" | "closed"
-    a: float                       # process model, ln dh = a ln v + b
-    b: float
-    v_min: float                   # mm/s
-    v_max: float                   # mm/s
-    beta: float = 0.11             # smoothness weight (the lab's value)
-    weld_condition: int = 216      # ARCON ASF#(n): feed_ipm / 10 + 200
-    missing_fraction_max: float = 0.25   # pause when more of a layer's segments have no height
-    job_timeout_s: float = 600.0   # wall time allowed for one layer job
-    heights_timeout_s: float = 30.0
-    pause_on_standoff: bool = True     # False: record a "standoff" event and go on (as the real open-loop run did)
-
+# ---- what the sequencer talks to (the real cell and the in-process experiments alike) -------------
 
 class Controller(Protocol):
+    """The robot controller: upload a layer's jobs, run the main one until its end."""
+
     def upload(self, files: dict[str, str]) -> None: ...
     def run_job(self, name: str, timeout_s: float) -> None: ...
 
 
+class Daemon(Protocol):
+    """The measurement and speed-planning daemon (arcloopd over Zenoh: arcloop.daemon.link.DaemonLink)."""
+
+    def alive(self) -> bool: ...
+    def speed_plan(self, request: dict[str, Any]) -> dict[str, Any]: ...
+    def begin_layer(self, layer: dict[str, Any]) -> dict[str, Any]: ...
+    def heights(self, layer: int, timeout_s: float) -> dict[str, Any] | None: ...
+
+
+class Twin(Protocol):
+    """What only the twin can tell: the part's state (to resume the plant) and its ground-truth flags."""
+
+    def part_state(self) -> bytes | None: ...
+    def standoff_flag(self, layer: int) -> str | None: ...
+
+
+class WrittenJob(Protocol):
+    """A layer's validated job files: ``main`` is started; ``segment_lines[k]`` = (job, line) of segment k."""
+
+    main: str
+    files: dict[str, str]
+    segment_lines: Sequence[tuple[str, int]]
+
+
 class LayerSource(Protocol):
-    """The plan, per layer (layer 0 = the first layer on the base)."""
+    """The plan, per layer (layer 0 = the first layer on the base): h_d, dh_nom, v_nom, direction, geometry."""
+
     layers: int
 
     def layer(self, i: int) -> dict[str, Any]: ...
+
+
+#: (layer, plan layer, speeds) -> the validated job, or raises Paused: nothing is sent
+JobWriter = Callable[[int, dict, np.ndarray], WrittenJob]
 
 
 @dataclass
@@ -71,16 +92,16 @@ def _rmse(e: np.ndarray) -> float | None:
 
 
 class Sequencer:
-    def __init__(self, store: BuildStore, plan: LayerSource, controller: Controller, daemon: Any,
-                 settings: LoopSettings, write_job: Callable[[int, dict, np.ndarray], Any],
-                 twin: Any | None = None, progress: Callable[[LayerOutcome, int], None] | None = None,
+    def __init__(self, store: BuildStore, plan: LayerSource, controller: Controller, daemon: Daemon,
+                 settings: LoopSettings, write_job: JobWriter, twin: Twin | None = None,
+                 progress: Callable[[LayerOutcome, int], None] | None = None,
                  on_layer_done: Callable[[int], None] | None = None) -> None:
         self.store = store
         self.plan = plan
         self.controller = controller
         self.daemon = daemon
         self.s = settings
-        self.write_job = write_job   # (layer, plan_layer, speeds) -> WrittenJobs (validated)
+        self.write_job = write_job
         self.twin = twin
         self.progress = progress
         self.on_layer_done = on_layer_done
@@ -96,35 +117,26 @@ class Sequencer:
 
     # ---- the speeds of one layer ---------------------------------------------------------
     def speeds(self, i: int, pl: dict) -> tuple[np.ndarray, np.ndarray, dict]:
-        """(dh_target, speeds, solver info) for layer i."""
+        """(dh_target, speeds, solver info) for layer i: the control law (arcloop.loop.control_law)."""
         dh_nom = np.asarray(pl["dh_nom"], float)
         v_nom = np.asarray(pl["v_nom"], float)
         if self.s.mode == "open" or i == 0:
             return dh_nom, v_nom, {"source": "nominal"}
-        prev = self.store.heights(i - 1)
-        e = prev["error_mm"]
-        measured = np.isfinite(e)
-        # A segment with no measurement keeps its nominal target and weight 0: it follows
-        # its neighbours through the smoothness term instead of a guessed error.
-        dh_target = dh_nom - np.where(measured, e, 0.0)
-        weights = measured.astype(float)
-        if not measured.any():
+        targets = corrected_targets(dh_nom, self.store.heights(i - 1)["error_mm"])
+        if targets.measured_segments == 0:
             return dh_nom, v_nom, {"source": "nominal", "reason": "no measured segment in the previous layer"}
-        request = {"dh_target": dh_target.tolist(), "a": self.s.a, "b": self.s.b, "v_min": self.s.v_min,
-                   "v_max": self.s.v_max, "beta": self.s.beta, "v0": np.clip(v_nom, self.s.v_min, self.s.v_max).tolist(),
-                   "weights": weights.tolist()}
-        answer = self.daemon.speed_plan(request)
-        v = np.asarray(answer["v"], float)
+        s = self.s
+        answer = self.daemon.speed_plan(speed_request(targets, v_nom, s.a, s.b, s.v_min_mm_s, s.v_max_mm_s, s.beta))
         info = {k: answer[k] for k in ("status", "converged", "objective", "kkt_residual", "iterations") if k in answer}
         info["source"] = "daemon speed service"
-        in_bounds = v.shape == dh_nom.shape and bool(np.all((v >= self.s.v_min - 1e-9) & (v <= self.s.v_max + 1e-9)))
-        if not answer.get("converged") or not in_bounds:
+        v = certified_speeds(answer, dh_nom.size, s.v_min_mm_s, s.v_max_mm_s)
+        if v is None:
             # Never send an uncertified profile: the lab's fallback, the nominal speeds.
             self.store.event("solver_fallback", f"speed solve {answer.get('status')}: using the nominal speeds",
                              layer=i, data=info)
             info["source"] = "nominal (solver fallback)"
-            return dh_target, v_nom, info
-        return dh_target, v, info
+            return targets.dh_target_mm, v_nom, info
+        return targets.dh_target_mm, v, info
 
     # ---- one layer -----------------------------------------------------------------------
     def run_layer(self, i: int) -> LayerOutcome:
@@ -193,7 +205,9 @@ class Sequencer:
         if start is None:
             return "complete"
         end = self.plan.layers if last is None else min(last, self.plan.layers)
-        old = signal.signal(signal.SIGINT, self.request_stop)
+        # Ctrl-C finishes the layer (signals can be set from the main thread only: experiments may run elsewhere)
+        main_thread = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, self.request_stop) if main_thread else None
         try:
             from arcloop.daemon.link import DaemonUnavailable
             from arcloop.dx200.client import Dx200Error
@@ -216,7 +230,8 @@ class Sequencer:
                     self.store.event("stop", f"stopped by the user after layer {i}", layer=i)
                     return "stopped"
         finally:
-            signal.signal(signal.SIGINT, old)
+            if main_thread:
+                signal.signal(signal.SIGINT, old)
         return "complete" if self.store.first_incomplete_layer() is None else "partial"
 
 

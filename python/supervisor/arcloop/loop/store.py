@@ -98,12 +98,19 @@ class BuildStore:
         if p.exists():
             raise StoreError(f"{p}: a build store exists already (use --resume to continue it)")
         p.parent.mkdir(parents=True, exist_ok=True)
-        store = cls(p, cls._connect(p))
-        store._db.executescript(_SCHEMA)
-        with store._tx() as db:
+        return cls(p, cls._connect(p))._initialise(meta)
+
+    @classmethod
+    def in_memory(cls, meta: dict[str, Any]) -> "BuildStore":
+        """A store that lives in memory only (in-process experiments: nothing to resume)."""
+        return cls(":memory:", sqlite3.connect(":memory:", isolation_level=None))._initialise(meta)
+
+    def _initialise(self, meta: dict[str, Any]) -> "BuildStore":
+        self._db.executescript(_SCHEMA)
+        with self._tx() as db:
             for k, v in {**meta, "created_at": time.time(), "schema_version": 1}.items():
                 db.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v)))
-        return store
+        return self
 
     @classmethod
     def open(cls, path: str | Path) -> "BuildStore":

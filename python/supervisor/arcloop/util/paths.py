@@ -8,6 +8,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[4]
 CONFIG_DIR = REPO / "config"
 URDF_DIR = REPO / "urdf"
+#: the three real bent-tube builds the twin is calibrated on and compared with (fixtures/README.md)
+REAL_RUNS_DIR = REPO / "fixtures" / "rpi_bent_tube"
 
 
 def repo_path(p: str | Path) -> Path:

@@ -1,0 +1,135 @@
+"""The twin's plant behind in-process fakes of the controller and the daemon, for the real Sequencer.
+
+``arcloop experiment paper-cases --in-process`` and the twin's calibration run the same layer loop
+as ``arcloop build`` (:class:`arcloop.loop.sequencer.Sequencer`, the control law of
+:mod:`arcloop.loop.control_law`, a build store) with no daemon, camera or controller process: the
+speed plan is solved by the same core optimizer the daemon runs, the "controller" deposits the job's
+speeds on the plant, and the "daemon" reports the plant's measured heights. About a second a case.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from arcloop import core
+from arcloop.twin.plant import LayerResult, Plant
+
+
+@dataclass
+class TubePlan:
+    """The nominal plan of an angled-layer tube in the flattened frame (mm).
+
+    dh_nom[k]: target increment of segment k (same every layer); desired height of layer i
+    (1-based) is ``i * dh_nom``; ``directions[i-1]`` the travel direction of layer i.
+    """
+
+    dh_nom: np.ndarray
+    segment_length_mm: np.ndarray
+    layers: int
+    theta_rad: float
+    directions: np.ndarray
+
+    @property
+    def n_segments(self) -> int:
+        return self.dh_nom.size
+
+    def desired(self, layer: int) -> np.ndarray:
+        return layer * self.dh_nom
+
+    def direction(self, layer: int) -> int:
+        return int(self.directions[layer - 1])
+
+
+@dataclass
+class InProcessJob:
+    """A layer's "job": its speeds, handed from the job writer to the controller in this process."""
+
+    main: str
+    speeds_mm_s: np.ndarray
+    files: dict[str, str] = field(default_factory=dict)
+    segment_lines: list[tuple[str, int]] = field(default_factory=list)
+
+
+class TubeLayers:
+    """The sequencer's view of a :class:`TubePlan` (sequencer layer i = tube layer i + 1)."""
+
+    def __init__(self, plan: TubePlan, v_nom_mm_s: np.ndarray) -> None:
+        self.plan = plan
+        self.layers = plan.layers
+        self.v_nom = np.asarray(v_nom_mm_s, float)
+
+    def layer(self, i: int) -> dict[str, Any]:
+        return {"h_d": self.plan.desired(i + 1), "dh_nom": self.plan.dh_nom, "v_nom": self.v_nom,
+                "direction": self.plan.direction(i + 1), "geometry": {}}
+
+
+class InProcessCell:
+    """Controller, daemon, twin and job writer of one in-process build on a fresh :class:`Plant`.
+
+    Implements the sequencer's Controller, Daemon and Twin protocols and its JobWriter.
+    """
+
+    def __init__(self, plant: Plant, plan: TubePlan, interlayer_s: float) -> None:
+        self.plant = plant
+        self.plan = plan
+        self.interlayer_s = interlayer_s
+        self.results: list[LayerResult] = []
+        self.measured_mm: dict[int, np.ndarray] = {}
+        self._jobs: dict[str, InProcessJob] = {}
+        self._layer: int | None = None
+
+    # ---- job writer ---------------------------------------------------------------------
+    def write_job(self, i: int, pl: dict, v: np.ndarray) -> InProcessJob:
+        job = InProcessJob(f"TUBE_L{i + 1:03d}", np.asarray(v, float).copy())
+        self._jobs[job.main] = job
+        return job
+
+    # ---- controller ---------------------------------------------------------------------
+    def upload(self, files: dict[str, str]) -> None:
+        pass  # the job travels in self._jobs: there is no controller file system here
+
+    def run_job(self, name: str, timeout_s: float) -> None:
+        i = self._layer
+        assert i is not None, "run_job before begin_layer"
+        tube_layer = i + 1
+        if self.results:
+            self.plant.cool(self.interlayer_s)
+        res = self.plant.deposit_layer(self._jobs.pop(name).speeds_mm_s, self.plan.direction(tube_layer),
+                                       planned_surface_mm=self.plan.desired(tube_layer - 1))
+        self.results.append(res)
+        self.measured_mm[i] = self.plant.measure(direction=self.plan.direction(tube_layer))
+
+    # ---- daemon -------------------------------------------------------------------------
+    def alive(self) -> bool:
+        return True
+
+    def begin_layer(self, layer: dict[str, Any]) -> dict[str, Any]:
+        self._layer = int(layer["layer"])
+        return {"armed": self._layer}
+
+    def speed_plan(self, request: dict[str, Any]) -> dict[str, Any]:
+        """What the daemon's speed service answers, from the same core optimizer."""
+        res = core.solve_speed_profile(np.asarray(request["dh_target"], float), request["a"], request["b"],
+                                       request["v_min"], request["v_max"], request["beta"],
+                                       v0=np.asarray(request["v0"], float),
+                                       weights=np.asarray(request["weights"], float))
+        return {"v": np.asarray(res.v, float).tolist(), "status": res.status, "converged": res.converged,
+                "objective": res.objective, "kkt_residual": res.kkt_residual, "iterations": res.iterations}
+
+    def heights(self, layer: int, timeout_s: float) -> dict[str, Any] | None:
+        h = self.measured_mm.get(layer)
+        if h is None:
+            return None
+        return {"layer": layer, "height_mm": h.tolist(), "count": [1] * h.size, "spread_mm": [0.0] * h.size}
+
+    # ---- twin ---------------------------------------------------------------------------
+    def part_state(self) -> bytes | None:
+        return None  # nothing to resume: an in-process build runs start to end
+
+    def standoff_flag(self, layer: int) -> str | None:
+        res = self.results[layer] if layer < len(self.results) else None
+        if res is None or not res.flagged:
+            return None
+        return f"layer {layer}: torch-to-work distance past the stand-off limit {self.plant.params.standoff_limit_mm} mm"
