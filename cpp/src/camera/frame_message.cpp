@@ -70,15 +70,18 @@ FrameDecodeStatus DecodeFrameMessage(std::string_view message, FrameHeader* head
   return FrameDecodeStatus::kOk;
 }
 
-std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels) {
+std::size_t FrameMessageSize(const cv::Mat& pixels) {
   ARCLOOP_THROW_UNLESS(pixels.type() == CV_16UC1 || pixels.type() == CV_8UC1,
                        "EncodeFrameMessage: pixels must be CV_16UC1 or CV_8UC1, got type ", pixels.type());
   ARCLOOP_THROW_UNLESS(pixels.cols >= 1 && pixels.cols <= 65535 && pixels.rows >= 1 && pixels.rows <= 65535,
                        "EncodeFrameMessage: size out of range: ", pixels.cols, "x", pixels.rows);
-  const std::size_t bytes = pixels.elemSize();
-  const std::size_t row = static_cast<std::size_t>(pixels.cols) * bytes;
-  std::string out(kFrameHeaderSize + row * pixels.rows, '\0');
-  char* p = out.data();
+  return kFrameHeaderSize + static_cast<std::size_t>(pixels.cols) * pixels.rows * pixels.elemSize();
+}
+
+void EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels, char* p, std::size_t size) {
+  ARCLOOP_THROW_UNLESS(size == FrameMessageSize(pixels), "EncodeFrameMessage: buffer of ", size,
+                       " bytes, the message needs ", FrameMessageSize(pixels));
+  const std::size_t row = static_cast<std::size_t>(pixels.cols) * pixels.elemSize();
   std::memcpy(p, kFrameMagic, 4);
   Write<std::uint16_t>(p + 4, kFrameVersion);
   Write<std::uint16_t>(p + 6, static_cast<std::uint16_t>(kFrameHeaderSize));
@@ -91,9 +94,16 @@ std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels)
   Write<std::uint64_t>(p + 24, header.frame_index);
   Write<std::int32_t>(p + 32, header.job_line);
   Write<std::int32_t>(p + 36, header.layer);
-  for (int r = 0; r < pixels.rows; ++r) {
-    std::memcpy(p + kFrameHeaderSize + r * row, pixels.ptr(r), row);
+  if (pixels.isContinuous()) {
+    std::memcpy(p + kFrameHeaderSize, pixels.data, row * pixels.rows);
+  } else {
+    for (int r = 0; r < pixels.rows; ++r) std::memcpy(p + kFrameHeaderSize + r * row, pixels.ptr(r), row);
   }
+}
+
+std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels) {
+  std::string out(FrameMessageSize(pixels), '\0');
+  EncodeFrameMessage(header, pixels, out.data(), out.size());
   return out;
 }
 

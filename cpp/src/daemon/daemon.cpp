@@ -24,7 +24,7 @@ Daemon::Daemon(Bus& bus, CellConfig config)
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonStatus(), [this](const Query&) {
     return QueryAnswer{Status().dump()};
   }));
-  declarations_.push_back(bus_.DeclareQueryable(keys_.Root() + "/daemon/layer", [this](const Query& q) {
+  declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonLayer(), [this](const Query& q) {
     nlohmann::json spec;
     try {
       spec = nlohmann::json::parse(q.payload);
@@ -43,7 +43,7 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     return QueryAnswer{speed_service_.Solve(request).dump()};
   }));
   // The token last: once it is visible, every service above answers.
-  declarations_.push_back(bus_.DeclareLivelinessToken(keys_.Alive("daemon")));
+  declarations_.push_back(bus_.DeclareLivelinessToken(keys_.DaemonAlive()));
 }
 
 Daemon::~Daemon() { Stop(); }

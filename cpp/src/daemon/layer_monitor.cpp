@@ -15,7 +15,7 @@ namespace arcloop::daemon {
 struct LayerMonitor::ActiveLayer {
   int layer{-1};
   std::string job;
-  std::vector<int> segment_of_line;  // index: job line; -1 = not a welding segment
+  SegmentLines segments;  // which segment each job line drives
   PolarFlattening flattening;
   double height_offset{0.0};
   std::unique_ptr<HeightEstimator> estimator;  // with this part's X_SP
@@ -59,6 +59,16 @@ Eigen::Isometry3d Pose4x4(const nlohmann::json& j, const char* name) {
 
 }  // namespace
 
+const char* ToString(ObservationStatus status) {
+  switch (status) {
+    case ObservationStatus::kNoFlame: return "no_flame";
+    case ObservationStatus::kFlame: return "flame";
+    case ObservationStatus::kHeight: return "height";
+    case ObservationStatus::kPoorHeight: return "poor_height";
+  }
+  return "?";
+}
+
 LayerMonitor::LayerMonitor(Bus& bus, const Keys& keys, const CellModel& cell, const CameraModel& camera,
                            const LayerMonitorOptions& options)
     : bus_(bus),
@@ -69,26 +79,16 @@ LayerMonitor::LayerMonitor(Bus& bus, const Keys& keys, const CellModel& cell, co
       tracker_(options.tracker),
       cell_(cell),
       camera_(camera),
-      line_t_(new std::atomic<double>[kTimeline]),
-      line_v_(new std::atomic<int>[kTimeline]),
-      line_seq_(new std::atomic<std::uint64_t>[kTimeline]),
       obs_ring_(static_cast<size_t>(options.observation_ring)),
       latency_(new std::atomic<float>[kStages * kLatencyRing]) {
   options_.aggregation.Validate();
-  for (int i = 0; i < kTimeline; ++i) {
-    line_t_[i] = 0.0;
-    line_v_[i] = -1;
-    line_seq_[i] = 0;
-  }
   for (int i = 0; i < kStages * kLatencyRing; ++i) latency_[i] = 0.0f;
   if (options_.publish_observations)
     observation_pub_ = bus_.DeclarePublisher(keys_.FlameObservation(), Delivery::kBestEffort);
-  heights_queryable_ = bus_.DeclareQueryable(keys_.Root() + "/layer/*/heights", [this](const Query& q) {
-    // key: arcloop/<cell>/layer/<n>/heights
-    const std::string prefix = keys_.Root() + "/layer/";
-    ARCLOOP_THROW_UNLESS(q.key.rfind(prefix, 0) == 0, "heights: unexpected key ", q.key);
-    const std::string rest = q.key.substr(prefix.size());
-    const int layer = std::atoi(rest.substr(0, rest.find('/')).c_str());
+  heights_queryable_ = bus_.DeclareQueryable(keys_.LayerHeightsAll(), [this](const Query& q) {
+    const std::optional<int> parsed = keys_.LayerOfHeightsKey(q.key);
+    ARCLOOP_THROW_UNLESS(parsed.has_value(), "heights: unexpected key ", q.key);
+    const int layer = *parsed;
     auto h = Heights(layer);
     if (!h) throw std::runtime_error("layer " + std::to_string(layer) + ": no heights (not finished or too old)");
     return QueryAnswer{h->dump()};
@@ -120,13 +120,7 @@ void LayerMonitor::OnState(double t_host_s, const Dx200State& s) {
   q.segment<6>(6) = s.Robot2Rad();
   q.segment<2>(12) = s.StationRad();
   joints_.Push(t, q);
-  const std::uint64_t i = line_head_.load(std::memory_order_relaxed);
-  const int slot = static_cast<int>(i % kTimeline);
-  line_seq_[slot].store(2 * i + 1, std::memory_order_release);  // odd: being written
-  line_t_[slot].store(t, std::memory_order_relaxed);
-  line_v_[slot].store(s.running() ? s.job_line : -1, std::memory_order_relaxed);
-  line_seq_[slot].store(2 * i + 2, std::memory_order_release);
-  line_head_.store(i + 1, std::memory_order_release);
+  timeline_.Push(t, s.running() ? s.job_line : JobLineTimeline::kNoLine);
 
   const bool running = s.running();
   const int armed = armed_layer_.load(std::memory_order_acquire);
@@ -142,21 +136,6 @@ void LayerMonitor::OnState(double t_host_s, const Dx200State& s) {
   prev_running_ = running;
 }
 
-int LayerMonitor::JobLineAt(double t) const {
-  const std::uint64_t head = line_head_.load(std::memory_order_acquire);
-  const std::uint64_t n = std::min<std::uint64_t>(head, kTimeline - 1);
-  for (std::uint64_t k = 1; k <= n; ++k) {
-    const std::uint64_t i = head - k;
-    const int slot = static_cast<int>(i % kTimeline);
-    const std::uint64_t seq = line_seq_[slot].load(std::memory_order_acquire);
-    const double ts = line_t_[slot].load(std::memory_order_relaxed);
-    const int v = line_v_[slot].load(std::memory_order_relaxed);
-    if (line_seq_[slot].load(std::memory_order_acquire) != seq || seq != 2 * i + 2) return -1;  // overwritten
-    if (ts <= t) return v;
-  }
-  return -1;
-}
-
 // ---- bus thread: arming a layer ----------------------------------------------------------------
 
 nlohmann::json LayerMonitor::BeginLayer(const nlohmann::json& spec) {
@@ -170,15 +149,17 @@ nlohmann::json LayerMonitor::BeginLayer(const nlohmann::json& spec) {
   auto layer = std::make_unique<ActiveLayer>(static_cast<int>(lines.size()), options_.aggregation);
   layer->layer = spec.at("layer").get<int>();
   layer->job = main_job;
+  std::vector<int> line_of_segment;
   for (size_t k = 0; k < lines.size(); ++k) {
     ARCLOOP_THROW_UNLESS(lines[k].is_array() && lines[k].size() == 2, "layer: segment_lines[", k,
                          "] must be [job, line]");
     const int line = lines[k][1].get<int>();
-    ARCLOOP_THROW_UNLESS(line >= 0 && line < 100000, "layer: segment_lines[", k, "] line ", line, " out of range");
-    if (static_cast<int>(layer->segment_of_line.size()) <= line) layer->segment_of_line.resize(line + 1, -1);
-    layer->segment_of_line[line] = static_cast<int>(k);
+    ARCLOOP_THROW_UNLESS(line >= 0 && line <= SegmentLines::kMaxLine, "layer: segment_lines[", k, "] line ", line,
+                         " out of range");
+    line_of_segment.push_back(line);
   }
-  layer->flattening.p_PA_P = Vec3(spec.at("axis_point_mm"), "axis_point_mm");
+  layer->segments = SegmentLines(line_of_segment);
+  layer->flattening.p_PR_P = Vec3(spec.at("axis_point_mm"), "axis_point_mm");
   layer->flattening.axis_P = Vec3(spec.at("axis_dir"), "axis_dir");
   ARCLOOP_THROW_UNLESS(layer->flattening.axis_P.norm() > 1e-9, "layer: 'axis_dir' must not be zero");
   layer->flattening.axis_P.normalize();
@@ -260,24 +241,21 @@ bool LayerMonitor::ProcessFrame(const Frame& frame, ActiveLayer* layer) {
     obs.u = det.u;
     obs.v = det.v;
     obs.area = det.area;
-    obs.status = 1;
+    obs.status = ObservationStatus::kFlame;
     if (layer != nullptr) {
       obs.layer = layer->layer;
       const double t_exposure = frame.t_s + options_.timestamp_offset_s;
-      const int line = JobLineAt(t_exposure);
-      const int seg = (line >= 0 && line < static_cast<int>(layer->segment_of_line.size()))
-                          ? layer->segment_of_line[line]
-                          : -1;
+      const int seg = timeline_.SegmentAt(t_exposure, layer->segments);
       HeightObservation h;
       const HeightStatus hs = layer->estimator->EstimateAt(Eigen::Vector2d(det.u, det.v), t_exposure, joints_,
                                                            LayerFlattening{}, &h, options_.max_joint_gap_s,
                                                            options_.max_joint_hold_s);
       if (hs == HeightStatus::kNoJointState) no_joints_.fetch_add(1, std::memory_order_relaxed);
       if (hs == HeightStatus::kOk || hs == HeightStatus::kPoorQuality) {
-        obs.height = layer->flattening.Height(h.p_PF_P) - layer->height_offset;
+        obs.height = layer->flattening.Height(h.p_PM_P) - layer->height_offset;
         h.height = obs.height;
         obs.quality = h.ray_axis_distance;
-        obs.status = hs == HeightStatus::kOk ? 2 : 3;
+        obs.status = hs == HeightStatus::kOk ? ObservationStatus::kHeight : ObservationStatus::kPoorHeight;
         if (seg >= 0) {
           obs.segment = seg;
           layer->aggregator.Add(seg, h.height, h.ray_axis_distance);
@@ -354,13 +332,14 @@ void LayerMonitor::PublishLoop() {
     const std::uint64_t tail = obs_tail_.load(std::memory_order_acquire);
     for (; head < tail; ++head) {
       const Observation& o = obs_ring_[head % obs_ring_.size()];
-      nlohmann::json j = {{"t", o.t}, {"frame", o.frame}, {"layer", o.layer}, {"status", o.status}};
-      if (o.status >= 1) {
+      nlohmann::json j = {
+          {"t", o.t}, {"frame", o.frame}, {"layer", o.layer}, {"status", static_cast<int>(o.status)}};
+      if (o.status != ObservationStatus::kNoFlame) {
         j["u"] = o.u;
         j["v"] = o.v;
         j["area"] = o.area;
       }
-      if (o.status >= 2) {
+      if (o.status == ObservationStatus::kHeight || o.status == ObservationStatus::kPoorHeight) {
         j["height_mm"] = o.height;
         j["quality_mm"] = o.quality;
         j["segment"] = o.segment;

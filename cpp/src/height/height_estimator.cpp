@@ -1,4 +1,4 @@
-// HeightEstimator: see arcloop/height_estimator.h.
+// HeightEstimator: see arcloop/height/height_estimator.h (frames: docs/frames.md).
 #include "arcloop/height/height_estimator.h"
 
 #include <cmath>
@@ -66,15 +66,15 @@ HeightStatus HeightEstimator::Estimate(const CameraModel& camera, const HeightEs
     out->status = HeightStatus::kDegenerate;
     return out->status;
   }
-  const Eigen::Vector3d p_WF = X_WT.translation() + s * z_T;
-  const Eigen::Vector3d p_WG = X_WC.translation() + r * d_W;
-  out->p_WF = p_WF;
+  const Eigen::Vector3d p_WM = X_WT.translation() + s * z_T;  // the flame point M
+  const Eigen::Vector3d p_WG = X_WC.translation() + r * d_W;  // G: the ray's point nearest the axis
+  out->p_WM = p_WM;
   out->axis_offset = s;
-  out->ray_axis_distance = (p_WF - p_WG).norm();
-  out->p_PF_P = X_WP.inverse() * p_WF;
+  out->ray_axis_distance = (p_WM - p_WG).norm();
+  out->p_PM_P = X_WP.inverse() * p_WM;
   const Eigen::Vector3d axis = layer.axis_P.normalized();
   const Eigen::AngleAxisd unrotate(-layer.angle, axis);
-  out->p_flat_P = unrotate * (out->p_PF_P - layer.p_PR_P) + layer.p_PR_P;
+  out->p_flat_P = unrotate * (out->p_PM_P - layer.p_PR_P) + layer.p_PR_P;
   out->height = out->p_flat_P.z() - options.base_thickness - options.height_offset;
   out->status = out->ray_axis_distance <= options.max_ray_axis_distance ? HeightStatus::kOk
                                                                          : HeightStatus::kPoorQuality;
@@ -112,18 +112,18 @@ HeightStatus HeightEstimator::EstimateAt(const Eigen::Vector2d& uv, double t, co
   return Estimate(camera_, options_, uv, p.X_WT, p.X_WC, p.X_WP, layer, out);
 }
 
-double PolarFlattening::Height(const Eigen::Vector3d& p) const {
+double PolarFlattening::Height(const Eigen::Vector3d& p_PM_P) const {
   // Polar coordinates in the plane normal to the axis, from the part's x towards its z (the
   // planner's convention, whatever the axis' sign).
   const Eigen::Vector3d u = axis_P.normalized();
   Eigen::Vector3d ex = Eigen::Vector3d::UnitX() - Eigen::Vector3d::UnitX().dot(u) * u;
   Eigen::Vector3d ez = Eigen::Vector3d::UnitZ() - Eigen::Vector3d::UnitZ().dot(u) * u;
-  if (ex.norm() < 1e-9 || ez.norm() < 1e-9) return p.z();  // axis along x or z: not an angled part
+  if (ex.norm() < 1e-9 || ez.norm() < 1e-9) return p_PM_P.z();  // axis along x or z: not an angled part
   ex.normalize();
   ez.normalize();
-  const Eigen::Vector3d d = p - p_PA_P;
+  const Eigen::Vector3d d = p_PM_P - p_PR_P;
   const double x = d.dot(ex), z = d.dot(ez);
-  if (theta == 0.0 || z < 0.0) return p.z();
+  if (theta == 0.0 || z < 0.0) return p_PM_P.z();
   const double r = std::hypot(x, z), phi = std::atan2(z, x);
   return base_thickness + r * phi * (std::sin(theta) / theta);
 }

@@ -5,24 +5,13 @@
 #include <cmath>
 #include <limits>
 
+#include "arcloop/util/median.h"
 #include "arcloop/util/throw.h"
 
 namespace arcloop {
 
 namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
-constexpr double kMadToSigma = 1.4826;
-
-// Median of v (reorders v). v must not be empty.
-double Median(std::vector<double>* v) {
-  const size_t n = v->size();
-  auto mid = v->begin() + n / 2;
-  std::nth_element(v->begin(), mid, v->end());
-  const double hi = *mid;
-  if (n % 2 == 1) return hi;
-  const double lo = *std::max_element(v->begin(), mid);
-  return 0.5 * (lo + hi);
-}
 }  // namespace
 
 void SegmentAggregatorOptions::Validate() const {
@@ -113,24 +102,6 @@ std::vector<SegmentHeight> SegmentAggregator::Finish() const {
     r.missing = false;
   }
   return out;
-}
-
-HeightOffsetCalibration CalibrateHeightOffset(const std::vector<SegmentHeight>& measured, double true_height,
-                                              int min_segments) {
-  ARCLOOP_THROW_UNLESS(std::isfinite(true_height), "true_height must be finite (mm)");
-  ARCLOOP_THROW_UNLESS(min_segments >= 1, "min_segments: expected >= 1, got ", min_segments);
-  std::vector<double> d;
-  for (const auto& s : measured)
-    if (!s.missing && std::isfinite(s.height)) d.push_back(s.height - true_height);
-  ARCLOOP_THROW_UNLESS(static_cast<int>(d.size()) >= min_segments, "height offset calibration: only ", d.size(),
-                       " of ", measured.size(), " base-layer segments have a reading, need ", min_segments);
-  HeightOffsetCalibration c;
-  std::vector<double> tmp = d;
-  c.offset = Median(&tmp);
-  for (double& x : d) x = std::abs(x - c.offset);
-  c.spread = kMadToSigma * Median(&d);
-  c.segments = static_cast<int>(tmp.size());
-  return c;
 }
 
 }  // namespace arcloop

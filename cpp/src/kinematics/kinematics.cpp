@@ -1,8 +1,9 @@
-// Cell kinematics from urdfdom into KDL chains (see arcloop/kinematics.h).
+// Cell kinematics from urdfdom into KDL chains (see arcloop/kinematics/kinematics.h; frame letters:
+// docs/frames.md).
 //
 // The KDL tree is built here from urdfdom's model, like kdl_parser does, but in mm: a URDF
-// joint with origin (p, M) and axis a becomes KDL::Joint(p_mm, M*a) with tip frame (M, p_mm),
-// so the parent->child pose is Trans(p) * M * Rot(a, q) as URDF defines it.
+// joint with origin (p, R) and axis a becomes KDL::Joint(p_mm, R*a) with tip frame (R, p_mm),
+// so the parent->child pose is Trans(p) * R * Rot(a, q) as URDF defines it.
 #include "arcloop/kinematics/kinematics.h"
 
 #include <kdl/chain.hpp>
@@ -75,13 +76,13 @@ KDL::Frame ToKdlMm(const urdf::Pose& pose) {
 void AddChildren(const urdf::LinkConstSharedPtr& link, KDL::Tree& tree) {
   for (const auto& child : link->child_links) {
     const auto& j = child->parent_joint;
-    const KDL::Frame F_parent_joint = ToKdlMm(j->parent_to_joint_origin_transform);
+    const KDL::Frame origin = ToKdlMm(j->parent_to_joint_origin_transform);  // the joint in the parent link
     KDL::Joint kj;
     switch (j->type) {
       case urdf::Joint::REVOLUTE:
       case urdf::Joint::CONTINUOUS: {
         const KDL::Vector axis(j->axis.x, j->axis.y, j->axis.z);
-        kj = KDL::Joint(j->name, F_parent_joint.p, F_parent_joint.M * axis, KDL::Joint::RotAxis);
+        kj = KDL::Joint(j->name, origin.p, origin.M * axis, KDL::Joint::RotAxis);
         break;
       }
       case urdf::Joint::FIXED:
@@ -90,7 +91,7 @@ void AddChildren(const urdf::LinkConstSharedPtr& link, KDL::Tree& tree) {
       default:
         ARCLOOP_THROW_UNLESS(false, "joint '", j->name, "': only revolute, continuous and fixed joints are supported");
     }
-    tree.addSegment(KDL::Segment(child->name, kj, F_parent_joint), link->name);
+    tree.addSegment(KDL::Segment(child->name, kj, origin), link->name);
     AddChildren(child, tree);
   }
 }
@@ -147,7 +148,7 @@ struct FkProgram {
         acc = acc * T;
         continue;
       }
-      const KDL::Vector k = seg.getJoint().JointAxis();  // in the parent frame = M * a
+      const KDL::Vector k = seg.getJoint().JointAxis();  // in the parent frame = R * a
       FkStep step;
       step.T = acc * T;
       step.a = T.linear().transpose() * Eigen::Vector3d(k.x(), k.y(), k.z());
@@ -180,8 +181,9 @@ struct MachineData {
   Eigen::Isometry3d X_WB = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d X_FTool = Eigen::Isometry3d::Identity();
   // Rotation structure of the chain for the closed-form positioner IK:
-  // R_B<tool>(q) = M[0] Rot(a[0], q0) M[1] Rot(a[1], q1) ... M[n]   (M[n] = fixed rotation after the last joint)
-  std::vector<Eigen::Matrix3d> M;
+  // R_B<tool>(q) = R_fixed[0] Rot(a[0], q0) R_fixed[1] Rot(a[1], q1) ... R_fixed[n]
+  // (R_fixed[i]: the fixed rotation before joint i; R_fixed[n]: after the last joint)
+  std::vector<Eigen::Matrix3d> R_fixed;
   std::vector<Eigen::Vector3d> a;
 };
 
@@ -276,14 +278,14 @@ CellModel CellModel::FromUrdfString(const std::string& xml, const std::string& s
     d.limits.lower.resize(n);
     d.limits.upper.resize(n);
     d.limits.velocity.resize(n);
-    Eigen::Matrix3d M_acc = Eigen::Matrix3d::Identity();
+    Eigen::Matrix3d R_acc = Eigen::Matrix3d::Identity();
     int j = 0;
     for (unsigned int s = 0; s < d.chain_tool.getNrOfSegments(); ++s) {
       const KDL::Segment& seg = d.chain_tool.getSegment(s);
       const KDL::Frame tip = seg.getFrameToTip();  // the joint origin (rotation of pose(0))
-      const Eigen::Matrix3d M = ToEigen(tip).linear();
+      const Eigen::Matrix3d R_tip = ToEigen(tip).linear();
       if (seg.getJoint().getType() == KDL::Joint::None) {
-        M_acc = M_acc * M;
+        R_acc = R_acc * R_tip;
         continue;
       }
       const urdf::JointConstSharedPtr uj = urdf->getJoint(seg.getJoint().getName());
@@ -301,12 +303,12 @@ CellModel CellModel::FromUrdfString(const std::string& xml, const std::string& s
       ARCLOOP_THROW_UNLESS(uj->limits != nullptr && uj->limits->velocity > 0, source, ": joint '", uj->name,
                            "' needs a positive velocity limit");
       d.limits.velocity[j] = uj->limits->velocity;
-      d.M.push_back(M_acc * M);
+      d.R_fixed.push_back(R_acc * R_tip);
       d.a.push_back(Eigen::Vector3d(uj->axis.x, uj->axis.y, uj->axis.z).normalized());
-      M_acc = Eigen::Matrix3d::Identity();
+      R_acc = Eigen::Matrix3d::Identity();
       ++j;
     }
-    d.M.push_back(M_acc);
+    d.R_fixed.push_back(R_acc);
     d.fk_flange = FkProgram::FromChain(d.chain_flange);
     d.fk_tool = FkProgram::FromChain(d.chain_tool);
     const Eigen::VectorXd& ppd = options.pulses_per_degree[mi];
@@ -489,12 +491,12 @@ IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const 
     result.info.status = IkStatus::kInvalidInput;
     return result;
   }
-  // R_BS(q) = M0 Rot(a0,q0) M1 Rot(a1,q1) M2; want R_WB R_BS(q) n = z_W.
-  const Eigen::Vector3d u = d.M[0].transpose() * d.X_WB.linear().transpose() * Eigen::Vector3d::UnitZ();
-  const Eigen::Vector3d v = d.M[2] * n_S.normalized();
+  // R_BS(q) = R_fixed[0] Rot(a0,q0) R_fixed[1] Rot(a1,q1) R_fixed[2]; want R_WB R_BS(q) n_S = z_W.
+  const Eigen::Vector3d u = d.R_fixed[0].transpose() * d.X_WB.linear().transpose() * Eigen::Vector3d::UnitZ();
+  const Eigen::Vector3d v = d.R_fixed[2] * n_S.normalized();
   const Eigen::Vector3d& a0 = d.a[0];
   const Eigen::Vector3d& a1 = d.a[1];
-  const Eigen::Vector3d m = d.M[1].transpose() * a0;
+  const Eigen::Vector3d m = d.R_fixed[1].transpose() * a0;
   // m . Rot(a1,q1) v = a0 . u   ->   A cos q1 + B sin q1 + C = target
   const double A = m.dot(v) - m.dot(a1) * a1.dot(v);
   const double B = m.dot(a1.cross(v));
@@ -515,12 +517,12 @@ IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const 
   double best_cost = kInf;
   for (double q1 : q1s) {
     q1 = std::isfinite(L.lower[1]) ? q1 : WrapTowards(q1, q_seed[1]);
-    const Eigen::Vector3d w = d.M[1] * RotAxis(a1, q1) * v;
+    const Eigen::Vector3d w = d.R_fixed[1] * RotAxis(a1, q1) * v;
     const double q0 = std::atan2(a0.dot(w.cross(u)), w.dot(u) - a0.dot(w) * a0.dot(u));
     Eigen::Vector2d q(q0, q1);
     q = WrapIntoLimits(q, q_seed, L);
     const bool inside = WithinLimits(model, Machine::kD500B, q);
-    const Eigen::Vector3d up = d.X_WB.linear() * d.M[0] * RotAxis(a0, q[0]) * d.M[1] * RotAxis(a1, q[1]) * v;
+    const Eigen::Vector3d up = d.X_WB.linear() * d.R_fixed[0] * RotAxis(a0, q[0]) * d.R_fixed[1] * RotAxis(a1, q[1]) * v;
     const double err = AngleBetween(up, Eigen::Vector3d::UnitZ());
     const double cost = (q - q_seed).norm() + (inside ? 0.0 : 1e6) + (err > 1e-6 ? 1e9 : 0.0);
     if (cost < best_cost) {

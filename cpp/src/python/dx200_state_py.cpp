@@ -1,9 +1,12 @@
-// arcloop.core.Dx200State, decode_dx200_state(bytes), encode_dx200_state(state): the state packet
-// as the C++ daemon reads it, so Python tests can check both sides agree byte for byte.
+// arcloop.core.Dx200State, decode_dx200_state(bytes), encode_dx200_state(state), DX200_FLAGS: the
+// state packet codec, the one owner of its layout; Python uses it through arcloop.dx200.state.
 #include <pybind11/eigen.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "arcloop/dx200/dx200_state.h"
 #include "arcloop/util/throw.h"
@@ -11,12 +14,23 @@
 
 namespace py = pybind11;
 
+namespace {
+// The flag bits of word 16 by the names Python uses (arcloop.dx200.state.FLAGS), in bit order.
+constexpr std::pair<const char*, arcloop::Dx200Flag> kFlagNames[] = {
+    {"STEP", arcloop::kDx200Step},       {"1_CYCLE", arcloop::kDx200OneCycle},
+    {"AUTO", arcloop::kDx200Auto},       {"RUNNING", arcloop::kDx200Running},
+    {"HOLD", arcloop::kDx200Hold},       {"SAFETY_SPEED", arcloop::kDx200SafetySpeed},
+    {"TEACH", arcloop::kDx200Teach},     {"PLAY", arcloop::kDx200Play},
+    {"COMMAND_REMOTE", arcloop::kDx200CommandRemote}, {"ALARM", arcloop::kDx200Alarm},
+    {"ERROR", arcloop::kDx200Error},     {"SERVO_ON", arcloop::kDx200ServoOn},
+};
+}  // namespace
+
 ARCLOOP_PYBIND(dx200_state) {
   using arcloop::Dx200State;
   py::class_<Dx200State>(m, "Dx200State",
                          "One DX200 state packet (34 LE int32). Joints in pulses and 0.0001 deg; clock in "
                          "controller ticks; job_line with NOP = 0.")
-      .def(py::init<>())
       .def_readwrite("clock", &Dx200State::clock)
       .def_readwrite("reserved1", &Dx200State::reserved1)
       .def_readwrite("robot1_pulses", &Dx200State::robot1_pulses)
@@ -29,12 +43,43 @@ ARCLOOP_PYBIND(dx200_state) {
       .def_readwrite("robot1_deg_e4", &Dx200State::robot1_deg_e4)
       .def_readwrite("robot2_deg_e4", &Dx200State::robot2_deg_e4)
       .def_readwrite("station_deg_e4", &Dx200State::station_deg_e4)
+      .def(py::init([](std::int32_t clock, std::int32_t reserved1, const arcloop::Vector6i& robot1_pulses,
+                       const arcloop::Vector6i& robot2_pulses, const arcloop::Vector2i& station_pulses,
+                       std::uint32_t flags, std::int32_t reserved17, std::int32_t job_line, std::int32_t job_step,
+                       const arcloop::Vector6i& robot1_deg_e4, const arcloop::Vector6i& robot2_deg_e4,
+                       const arcloop::Vector2i& station_deg_e4) {
+             return Dx200State{clock,      reserved1, robot1_pulses, robot2_pulses, station_pulses, flags,
+                               reserved17, job_line,  job_step,      robot1_deg_e4, robot2_deg_e4,  station_deg_e4};
+           }),
+           py::kw_only(), py::arg("clock") = 0, py::arg("reserved1") = 0,
+           py::arg("robot1_pulses") = arcloop::Vector6i::Zero().eval(),
+           py::arg("robot2_pulses") = arcloop::Vector6i::Zero().eval(),
+           py::arg("station_pulses") = arcloop::Vector2i::Zero().eval(), py::arg("flags") = 0u,
+           py::arg("reserved17") = 0, py::arg("job_line") = 0, py::arg("job_step") = 0,
+           py::arg("robot1_deg_e4") = arcloop::Vector6i::Zero().eval(),
+           py::arg("robot2_deg_e4") = arcloop::Vector6i::Zero().eval(),
+           py::arg("station_deg_e4") = arcloop::Vector2i::Zero().eval(),
+           "A state from keyword fields (the rest zero), as the emulator builds it.")
+      .def("has", [](const Dx200State& s, std::uint32_t flag) { return (s.flags & flag) != 0; }, py::arg("flag"),
+           "Whether any bit of `flag` (DX200_FLAGS values) is set.")
+      .def(
+          "flag_names",
+          [](const Dx200State& s) {
+            std::vector<std::string> names;
+            for (const auto& [name, bit] : kFlagNames)
+              if (s.flags & bit) names.emplace_back(name);
+            return names;
+          },
+          "Names of the set flags, in bit order.")
       .def_property_readonly("running", &Dx200State::running)
       .def_property_readonly("servo_on", &Dx200State::servo_on)
       .def("robot1_rad", &Dx200State::Robot1Rad, "MA2010 joints (rad) from the 0.0001 deg words.")
       .def("robot2_rad", &Dx200State::Robot2Rad, "MA1440 joints (rad) from the 0.0001 deg words.")
       .def("station_rad", &Dx200State::StationRad, "D500B joints (rad) from the 0.0001 deg words.");
   m.attr("DX200_STATE_BYTES") = static_cast<int>(arcloop::Dx200StateLayout::kBytes);
+  py::dict flags;
+  for (const auto& [name, bit] : kFlagNames) flags[name] = static_cast<std::uint32_t>(bit);
+  m.attr("DX200_FLAGS") = flags;
   m.def(
       "decode_dx200_state",
       [](py::bytes data) {

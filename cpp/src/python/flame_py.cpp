@@ -237,21 +237,12 @@ ARCLOOP_PYBIND(flame) {
       .def_property_readonly("n_segments", &SegmentAggregator::n_segments);
 
   m.def(
-      "calibrate_height_offset",
-      [](const std::vector<SegmentHeight>& measured, double true_height, int min_segments) {
-        const HeightOffsetCalibration c = CalibrateHeightOffset(measured, true_height, min_segments);
-        return py::make_tuple(c.offset, c.spread, c.segments);
-      },
-      py::arg("measured"), py::arg("true_height"), py::arg("min_segments") = 3,
-      "Base-layer offset calibration: (offset, spread, segments), offset = median(height - true_height) (mm).");
-
-  m.def(
       "polar_flattened_height",
       [](const Eigen::Ref<const Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>>& p_P,
          const Eigen::Vector3d& axis_point, const Eigen::Vector3d& axis_dir, double theta, double base_thickness) {
         ARCLOOP_THROW_UNLESS(axis_dir.norm() > 1e-9, "axis_dir must not be zero");
         PolarFlattening f;
-        f.p_PA_P = axis_point;
+        f.p_PR_P = axis_point;
         f.axis_P = axis_dir;
         f.theta = theta;
         f.base_thickness = base_thickness;
@@ -278,8 +269,9 @@ ARCLOOP_PYBIND(flame) {
         d["status"] = ToString(obs.status);
         d["height"] = obs.height;
         d["ray_axis_distance"] = obs.ray_axis_distance;
-        d["p_WF"] = obs.p_WF;
-        d["p_PF_P"] = obs.p_PF_P;
+        // The keys predate the frame letters of docs/frames.md (flame point M): kept for Python.
+        d["p_WF"] = obs.p_WM;
+        d["p_PF_P"] = obs.p_PM_P;
         return d;
       },
       py::arg("camera"), py::arg("u"), py::arg("v"), py::arg("X_WT"), py::arg("X_WC"), py::arg("X_WP"),

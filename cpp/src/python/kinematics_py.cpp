@@ -141,6 +141,23 @@ ARCLOOP_PYBIND(kinematics) {
       py::arg("model"), py::arg("machine"), py::arg("q"), py::arg("frame") = "tool",
       "X_B<frame>(q) in the machine's base frame (mm).");
   m.def(
+      "interpolate_pose",
+      [](const Eigen::Matrix4d& X0, const Eigen::Matrix4d& X1, double s) {
+        // Geodesic in SE(3) x R3 as the emulator's MOVL needs it: position linear, rotation slerp
+        // (the shorter way), s in [0, 1] from X0 to X1.
+        const Eigen::Quaterniond q0(Eigen::Matrix3d(X0.topLeftCorner<3, 3>()));
+        const Eigen::Quaterniond q1(Eigen::Matrix3d(X1.topLeftCorner<3, 3>()));
+        Eigen::Matrix4d X = Eigen::Matrix4d::Identity();
+        X.topLeftCorner<3, 3>() = q0.slerp(s, q1).toRotationMatrix();
+        X.topRightCorner<3, 1>() = X0.topRightCorner<3, 1>() + s * (X1.topRightCorner<3, 1>() - X0.topRightCorner<3, 1>());
+        return X;
+      },
+      py::arg("X0"), py::arg("X1"), py::arg("s"),
+      "The pose a fraction s (0..1) from X0 to X1 (4x4, mm): translation linear, rotation by slerp.");
+  m.def(
+      "default_pulses_per_degree", [](py::object mm) { return DefaultPulsesPerDegree(AsMachine(mm)); },
+      py::arg("machine"), "The DX200 pulses-per-degree table of a machine (one value per joint).");
+  m.def(
       "within_limits",
       [](const CellModel& c, py::object mm, const Eigen::VectorXd& q, double tol) {
         return WithinLimits(c, AsMachine(mm), q, tol);

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "arcloop/optimizer/speed_optimizer.h"
+#include "arcloop/optimizer/tridiagonal_box_qp.h"
 #include "arcloop/util/throw.h"
 #include "bindings.h"
 

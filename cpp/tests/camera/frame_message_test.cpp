@@ -74,5 +74,27 @@ TEST(FrameMessage, RejectsMalformed) {
   EXPECT_THROW(EncodeFrameMessage(FrameHeader{}, cv::Mat(2, 2, CV_32FC1)), InvalidArgument);
 }
 
+TEST(FrameMessage, EncodesIntoACallersBuffer) {
+  FrameHeader h;
+  h.frame_index = 7;
+  h.layer = 2;
+  const cv::Mat full = Ramp16(6, 9);
+  const cv::Mat roi = full(cv::Rect(2, 1, 5, 4));  // rows not contiguous in memory
+  ASSERT_FALSE(roi.isContinuous());
+  ASSERT_EQ(FrameMessageSize(roi), kFrameHeaderSize + 5u * 4u * 2u);
+  std::string buf(FrameMessageSize(roi), '\x55');
+  EncodeFrameMessage(h, roi, buf.data(), buf.size());
+  EXPECT_EQ(buf, EncodeFrameMessage(h, roi.clone()));
+  FrameHeader out;
+  cv::Mat view;
+  ASSERT_EQ(DecodeFrameMessage(buf, &out, &view), FrameDecodeStatus::kOk);
+  EXPECT_EQ(out.width, 5);
+  EXPECT_EQ(out.height, 4);
+  EXPECT_EQ(cv::countNonZero(view != roi), 0);
+  EXPECT_THROW(EncodeFrameMessage(h, roi, buf.data(), buf.size() - 1), InvalidArgument);
+  EXPECT_THROW(FrameMessageSize(cv::Mat(0, 3, CV_8UC1)), InvalidArgument);
+  EXPECT_THROW(FrameMessageSize(cv::Mat(2, 2, CV_16SC1)), InvalidArgument);
+}
+
 }  // namespace
 }  // namespace arcloop

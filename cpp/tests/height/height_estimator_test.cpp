@@ -10,125 +10,44 @@
 
 #include "arcloop/flame/flame_tracker.h"
 #include "arcloop/util/throw.h"
+#include "../support/cell_scene.h"
 #include "../support/render.h"
 
 namespace arcloop {
 namespace {
 
-// The hand-eye of config/cell.yaml (and the URDF's placeholder): C 80 mm out of the flange,
-// x_C = -y_F, y_C = x_F, z_C = z_F.
-Eigen::Isometry3d HandEye() {
-  Eigen::Isometry3d X_FC = Eigen::Isometry3d::Identity();
-  Eigen::Matrix3d R;
-  R << 0, 1, 0, -1, 0, 0, 0, 0, 1;
-  X_FC.linear() = R;
-  X_FC.translation() = Eigen::Vector3d(0, 0, 80);
-  return X_FC;
-}
-
-CameraModel A320() {
-  return CameraModel(CameraIntrinsics{749.40, 751.47, 159.93, 146.52},
-                     CameraDistortion{-0.666, 21.50, 0.0124, 4.6e-5, -284.7}, 320, 240, HandEye());
-}
-
-Eigen::Matrix3d RotY(double a) { return Eigen::AngleAxisd(a, Eigen::Vector3d::UnitY()).toRotationMatrix(); }
-
-// The scene: layer 20 of the bent tube, theta = 0.42743 deg per layer about an axis along y_P
-// through the point of rotation (x = -224.189 mm, on the base top at z = 4 mm).
-struct Scene {
-  CellModel model = CellModel::FromUrdfFile(std::string(ARCLOOP_SOURCE_DIR) + "/urdf/cell.urdf");
-  LayerFlattening layer;
-  double true_height = 0.0;
-  Eigen::Vector3d p_PF_P;
-  CellJoints q;
-  Eigen::Isometry3d X_WT, X_WC, X_WP;
-
-  Scene() {
-    layer.p_PR_P = Eigen::Vector3d(-224.189, 0, 4.0);
-    layer.axis_P = Eigen::Vector3d::UnitY();
-    layer.angle = 20 * 0.42743 * M_PI / 180;
-    // The flame on the tube's circle (radius 25 mm) at 36 mm above the base top, flattened.
-    const Eigen::Vector3d p_flat(25 * std::cos(0.9), 25 * std::sin(0.9), 4.0 + 36.0);
-    true_height = 36.0;
-    // Unflatten by hand (rotation by +angle about y through R): x' = c dx + s dz, z' = -s dx + c dz.
-    const double c = std::cos(layer.angle), s = std::sin(layer.angle);
-    const Eigen::Vector3d d = p_flat - layer.p_PR_P;
-    p_PF_P = layer.p_PR_P + Eigen::Vector3d(c * d.x() + s * d.z(), d.y(), -s * d.x() + c * d.z());
-
-    // Positioner: tilt the part so the layer's normal points up (the closed-form positioner IK).
-    const Eigen::Vector3d n_P = RotY(layer.angle) * Eigen::Vector3d::UnitZ();
-    IkResult pos = PositionerIk(model, n_P, Eigen::Vector2d(0, 0.7));
-    EXPECT_TRUE(pos.ok()) << IkStatusName(pos.info.status);
-    q.segment<2>(12) = pos.q;
-    X_WP = ForwardKinematics(model, Machine::kD500B, pos.q, ToolFrame::kTool);
-    const Eigen::Vector3d p_WF = X_WP * p_PF_P;
-
-    // Torch: 10 deg push angle about y, TCP 3 mm above the flame point along the torch axis.
-    Eigen::Isometry3d X_WT_target = Eigen::Isometry3d::Identity();
-    X_WT_target.linear() = RotY(M_PI + 10 * M_PI / 180);  // z_T points down, tilted
-    X_WT_target.translation() = p_WF - 3.0 * X_WT_target.linear().col(2);
-    Eigen::VectorXd seed(6);
-    seed << -0.5, 0.5, 0.0, 0.0, -0.8, 0.0;
-    IkResult torch = InverseKinematics(model, Machine::kMA2010, X_WT_target, seed);
-    EXPECT_TRUE(torch.ok()) << IkStatusName(torch.info.status) << " " << torch.info.position_error_mm;
-    q.segment<6>(0) = torch.q;
-    X_WT = ForwardKinematics(model, Machine::kMA2010, torch.q, ToolFrame::kTool);
-
-    // Camera: 500 mm from the flame on the MA1440's side, looking 15 deg down at it.
-    const Eigen::Vector3d base1440 = model.X_WB(Machine::kMA1440).translation();
-    Eigen::Vector3d h = p_WF - base1440;
-    h.z() = 0;
-    h.normalize();  // horizontal, from the camera robot towards the flame
-    const double down = 15 * M_PI / 180;
-    Eigen::Vector3d view = std::cos(down) * h - std::sin(down) * Eigen::Vector3d::UnitZ();
-    // Aim 20 mm above and 60 mm beside the flame, so it sits ~95 px off the principal point,
-    // where the lens distortion moves it by more than half a pixel.
-    const Eigen::Vector3d side = h.cross(Eigen::Vector3d::UnitZ());
-    const Eigen::Vector3d p_W_aim = p_WF + 20.0 * Eigen::Vector3d::UnitZ() + 60.0 * side;
-    const Eigen::Vector3d p_W_cam = p_WF - 500.0 * view;
-    view = (p_W_aim - p_W_cam).normalized();
-    Eigen::Vector3d y_C = -Eigen::Vector3d::UnitZ() - (-Eigen::Vector3d::UnitZ()).dot(view) * view;
-    y_C.normalize();
-    Eigen::Isometry3d X_WC_target = Eigen::Isometry3d::Identity();
-    X_WC_target.linear() << y_C.cross(view), y_C, view;
-    X_WC_target.translation() = p_W_cam;
-    const Eigen::Isometry3d X_WF_target = X_WC_target * HandEye().inverse();
-    Eigen::VectorXd seed2(6);
-    seed2 << 0.0, 0.3, -0.2, 0.0, -0.5, 0.0;
-    IkResult cam = InverseKinematics(model, Machine::kMA1440, X_WF_target, seed2, {}, ToolFrame::kFlange);
-    EXPECT_TRUE(cam.ok()) << IkStatusName(cam.info.status) << " " << cam.info.position_error_mm;
-    q.segment<6>(6) = cam.q;
-    X_WC = ForwardKinematics(model, Machine::kMA1440, cam.q, ToolFrame::kFlange) * HandEye();
-  }
-};
+using testing::A320;
+using testing::HandEye;
+using testing::RotY;
+using Scene = testing::CellScene;
 
 TEST(HeightEstimator, ExactPixelGivesTheTrueHeight) {
   Scene s;
   HeightEstimator est(s.model, A320());
-  const Eigen::Vector3d p_WF = s.X_WP * s.p_PF_P;
+  const Eigen::Vector3d p_WM = s.X_WP * s.p_PM_P;
   Eigen::Vector2d uv;
-  ASSERT_TRUE(A320().Project(s.X_WC.inverse() * p_WF, &uv));
+  ASSERT_TRUE(A320().Project(s.X_WC.inverse() * p_WM, &uv));
   std::printf("camera pose check: distance %.1f mm, flame at pixel (%.2f, %.2f), joints MA1440 %s\n",
-              (s.X_WC.translation() - p_WF).norm(), uv.x(), uv.y(),
+              (s.X_WC.translation() - p_WM).norm(), uv.x(), uv.y(),
               [&] {
                 static char buf[200];
                 std::snprintf(buf, sizeof buf, "%.3f %.3f %.3f %.3f %.3f %.3f", s.q[6], s.q[7], s.q[8], s.q[9],
                               s.q[10], s.q[11]);
                 return buf;
               }());
-  EXPECT_NEAR((s.X_WC.translation() - p_WF).norm(), 500.0, 1e-3);
+  EXPECT_NEAR((s.X_WC.translation() - p_WM).norm(), 500.0, 1e-3);
   // Off-centre, where the distortion moves the pixel: without it the pixel would differ.
   EXPECT_GT((uv - Eigen::Vector2d(159.93, 146.52)).norm(), 80.0);
   Eigen::Vector2d pinhole_uv;
   CameraModel pinhole(A320().intrinsics(), CameraDistortion{}, 320, 240, HandEye());
-  ASSERT_TRUE(pinhole.Project(s.X_WC.inverse() * p_WF, &pinhole_uv));
+  ASSERT_TRUE(pinhole.Project(s.X_WC.inverse() * p_WM, &pinhole_uv));
   EXPECT_GT((uv - pinhole_uv).norm(), 0.3);
   HeightObservation obs;
   ASSERT_EQ(est.EstimateFromJoints(uv, s.q, s.layer, &obs), HeightStatus::kOk);
   EXPECT_NEAR(obs.height, s.true_height, 1e-4);
   EXPECT_LT(obs.ray_axis_distance, 1e-4);
   EXPECT_NEAR(obs.axis_offset, 3.0, 1e-4);
-  EXPECT_LT((obs.p_PF_P - s.p_PF_P).norm(), 1e-4);
+  EXPECT_LT((obs.p_PM_P - s.p_PM_P).norm(), 1e-4);
   // The static, pose-only path gives the same.
   HeightObservation direct;
   ASSERT_EQ(HeightEstimator::Estimate(A320(), {}, uv, s.X_WT, s.X_WC, s.X_WP, s.layer, &direct), HeightStatus::kOk);
@@ -143,9 +62,9 @@ TEST(HeightEstimator, RenderedTrackedFrameGivesTheHeightWithinATenthOfAMillimetr
   Scene s;
   const CameraModel cam = A320();
   HeightEstimator est(s.model, cam);
-  const Eigen::Vector3d p_WF = s.X_WP * s.p_PF_P;
+  const Eigen::Vector3d p_WM = s.X_WP * s.p_PM_P;
   Eigen::Vector2d uv;
-  ASSERT_TRUE(cam.ProjectOpenCV(s.X_WC, p_WF, &uv));  // the renderer's projection
+  ASSERT_TRUE(cam.ProjectOpenCV(s.X_WC, p_WM, &uv));  // the renderer's projection
   for (auto centroid : {FlameCentroid::kBinary, FlameCentroid::kIntensityWeighted}) {
     for (double du : {0.0, 0.31, -0.27}) {
       testing::FlameScene scene;
@@ -183,9 +102,9 @@ TEST(HeightEstimator, JointsInterpolatedToTheFrameTime) {
     const double t = 0.4 + 0.004 * i;
     buf.Push(t, s.q + (t - 1.0) * rate);
   }
-  const Eigen::Vector3d p_WF = s.X_WP * s.p_PF_P;
+  const Eigen::Vector3d p_WM = s.X_WP * s.p_PM_P;
   Eigen::Vector2d uv;
-  ASSERT_TRUE(A320().Project(s.X_WC.inverse() * p_WF, &uv));
+  ASSERT_TRUE(A320().Project(s.X_WC.inverse() * p_WM, &uv));
   HeightObservation obs;
   ASSERT_EQ(est.EstimateAt(uv, 1.0, buf, s.layer, &obs), HeightStatus::kOk);
   EXPECT_NEAR(obs.height, s.true_height, 1e-4);
@@ -210,7 +129,7 @@ TEST(HeightEstimator, QualityDegenerateAndNoRay) {
   Eigen::Vector2d uv;
   ASSERT_TRUE(cam.Project(Eigen::Vector3d(0, 10, 500), &uv));  // 10 mm below the camera axis, on the torch axis
   ASSERT_EQ(HeightEstimator::Estimate(cam, o, uv, X_WT, X_WC, X_WP, {}, &obs), HeightStatus::kOk);
-  EXPECT_NEAR(obs.p_WF.z(), -10.0, 1e-6);
+  EXPECT_NEAR(obs.p_WM.z(), -10.0, 1e-6);
   EXPECT_NEAR(obs.height, -10.0 - 4.0, 1e-6);
   // 5 mm beside the torch axis: the ray misses it by 5 mm.
   ASSERT_TRUE(cam.Project(Eigen::Vector3d(5, 10, 500), &uv));

@@ -166,25 +166,5 @@ TEST(SegmentAggregator, QualityGateOverflowAndRange) {
   EXPECT_THROW(SegmentAggregator(1, o), InvalidArgument);
 }
 
-TEST(SegmentAggregator, BaseLayerOffsetCalibration) {
-  std::mt19937 rng(3);
-  std::normal_distribution<double> noise(0.0, 0.05);
-  std::vector<SegmentHeight> base(48);
-  for (int s = 0; s < 48; ++s) {
-    base[s].segment = s;
-    base[s].missing = false;
-    base[s].height = 4.0 + 0.7 + noise(rng);
-  }
-  base[5].height = 40.0;  // one bad segment
-  base[6].missing = true;
-  base[6].height = NAN;
-  const HeightOffsetCalibration c = CalibrateHeightOffset(base, 4.0);
-  EXPECT_NEAR(c.offset, 0.7, 0.03);
-  EXPECT_NEAR(c.spread, 0.05, 0.03);
-  EXPECT_EQ(c.segments, 47);
-  std::vector<SegmentHeight> few(base.begin(), base.begin() + 2);
-  EXPECT_THROW(CalibrateHeightOffset(few, 4.0), InvalidArgument);
-}
-
 }  // namespace
 }  // namespace arcloop

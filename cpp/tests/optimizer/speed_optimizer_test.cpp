@@ -1,5 +1,6 @@
 // Tests of the speed-profile optimizer against independent references: a separately written objective
-// and gradient, finite differences, the closed-form inverse, NLopt (LD_LBFGS), and the KKT conditions.
+// and gradient (support/speed_problems.h), finite differences, the closed-form inverse, NLopt (LD_LBFGS),
+// and the KKT conditions. The NLopt path itself: nlopt_speed_solver_test.cpp.
 #include "arcloop/optimizer/speed_optimizer.h"
 
 #include <gtest/gtest.h>
@@ -12,6 +13,7 @@
 #include <vector>
 
 #include "arcloop/util/throw.h"
+#include "../support/speed_problems.h"
 
 // Allocation counter for the real-time claim (Solve() allocates nothing): malloc is interposed (glibc)
 // and counts calls made while g_count_allocations is set. operator new and Eigen both allocate through it.
@@ -28,103 +30,7 @@ extern "C" void* malloc(std::size_t size) noexcept {
 namespace arcloop {
 namespace {
 
-struct Model {
-  double a, b;
-};
-constexpr Model kHot{-0.37, 1.215};
-constexpr Model kCold{-0.4619, 1.647};
-
-// Written independently of the library: F and its gradient straight from the definition.
-double ReferenceObjective(const SpeedProblem& p, const Eigen::VectorXd& v, Eigen::VectorXd* grad = nullptr) {
-  const int n = p.size();
-  double F = 0.0;
-  if (grad) grad->setZero(n);
-  for (int k = 0; k < n; ++k) {
-    const double f = std::exp(p.b) * std::pow(v[k], p.a);
-    const double r = p.dh_target[k] - f;
-    F += p.weights[k] * r * r;
-    if (grad) (*grad)[k] += -2.0 * p.weights[k] * r * p.a * f / v[k];
-    if (p.alpha > 0.0) {
-      F += p.alpha * (v[k] - p.v_prev[k]) * (v[k] - p.v_prev[k]);
-      if (grad) (*grad)[k] += 2.0 * p.alpha * (v[k] - p.v_prev[k]);
-    }
-  }
-  for (int k = 0; k + 1 < n; ++k) {
-    const double d = v[k + 1] - v[k];
-    F += p.beta * d * d;
-    if (grad) {
-      (*grad)[k] -= 2.0 * p.beta * d;
-      (*grad)[k + 1] += 2.0 * p.beta * d;
-    }
-  }
-  return F;
-}
-
-// KKT residual from the definition: interior -> |g|, at lower -> max(0, -g), at upper -> max(0, g),
-// each capped by the distance the projected step could move (same measure as the solver's).
-double ReferenceKkt(const SpeedProblem& p, const Eigen::VectorXd& v) {
-  Eigen::VectorXd g;
-  ReferenceObjective(p, v, &g);
-  double worst = 0.0;
-  for (int k = 0; k < p.size(); ++k) {
-    double x = v[k] - g[k];
-    x = std::min(std::max(x, p.v_min[k]), p.v_max[k]);
-    worst = std::max(worst, std::abs(x - v[k]));
-  }
-  return worst;
-}
-
-// Bent-tube-like targets: a smooth once-around variation between lo_dh and hi_dh plus noise.
-SpeedProblem MakeInstance(int n, Model m, double beta, double lo_dh, double hi_dh, std::mt19937& rng,
-                          double noise = 0.05) {
-  SpeedProblem p(n);
-  p.a = m.a;
-  p.b = m.b;
-  p.beta = beta;
-  std::uniform_real_distribution<double> phase(0.0, 6.283185307179586);
-  std::normal_distribution<double> gauss(0.0, noise);
-  const double ph = phase(rng);
-  for (int k = 0; k < n; ++k) {
-    const double s = 0.5 + 0.5 * std::sin(6.283185307179586 * k / n + ph);
-    p.dh_target[k] = lo_dh + (hi_dh - lo_dh) * s + gauss(rng);
-  }
-  p.SetBounds(3.0, 17.0);
-  return p;
-}
-
-struct Case {
-  int n;
-  double beta;
-  bool active;  // targets beyond what the bounds can deposit
-  Model model;
-};
-
-std::vector<Case> Cases() {
-  std::vector<Case> cases;
-  const int ns[] = {2, 3, 7, 48, 50, 333, 1000, 5000};
-  const double betas[] = {0.0, 0.11, 1.0, 30.0, 1e3};
-  int i = 0;
-  for (int n : ns)
-    for (double beta : betas)
-      for (bool active : {false, true}) cases.push_back({n, beta, active, (i++ % 2) ? kHot : kCold});
-  return cases;
-}
-
-SpeedProblem MakeCase(const Case& c, std::mt19937& rng) {
-  // The cold model deposits 1.40..3.12 mm over 3..17 mm/s, the hot one 1.18..2.25 mm.
-  const bool cold = c.model.a == kCold.a;
-  const double lo = c.active ? 0.6 : (cold ? 1.5 : 1.3);
-  const double hi = c.active ? 3.6 : (cold ? 2.9 : 2.1);
-  return MakeInstance(c.n, c.model, c.beta, lo, hi, rng, c.active ? 0.3 : 0.03);
-}
-
-void ExpectWithinBounds(const SpeedProblem& p, const Eigen::VectorXd& v) {
-  for (int k = 0; k < p.size(); ++k) {
-    ASSERT_TRUE(std::isfinite(v[k]));
-    ASSERT_GE(v[k], p.v_min[k]) << "k=" << k;
-    ASSERT_LE(v[k], p.v_max[k]) << "k=" << k;
-  }
-}
+using namespace arcloop::testing;  // NOLINT(build/namespaces): the test instances
 
 TEST(SpeedOptimizer, GradientMatchesFiniteDifferences) {
   std::mt19937 rng(7);
@@ -153,7 +59,7 @@ TEST(SpeedOptimizer, KktHoldsOnRandomInstances) {
   std::mt19937 rng(20261213);
   int with_active = 0, with_free = 0, with_crossover = 0;
   for (const Case& c : Cases()) {
-    SCOPED_TRACE(testing::Message() << "n=" << c.n << " beta=" << c.beta << " active=" << c.active);
+    SCOPED_TRACE(::testing::Message() << "n=" << c.n << " beta=" << c.beta << " active=" << c.active);
     SpeedProblem p = MakeCase(c, rng);
     SpeedOptimizer opt(c.n);
     SpeedSolution sol(c.n);
@@ -180,52 +86,6 @@ TEST(SpeedOptimizer, KktHoldsOnRandomInstances) {
   // The instance set really covers both regimes.
   EXPECT_GT(with_active, 10);
   EXPECT_GT(with_free, 10);
-}
-
-TEST(SpeedOptimizer, NeverWorseThanNlopt) {
-  std::mt19937 rng(4242);
-  for (const Case& c : Cases()) {
-    // Keeps the reference solver's time small (its tight-tolerance runs take seconds at n = 1000 with
-    // strong smoothing); n = 5000 is covered by the KKT test.
-    if (c.n > 1000 || (c.n == 1000 && c.beta > 1.0)) continue;
-    SCOPED_TRACE(testing::Message() << "n=" << c.n << " beta=" << c.beta << " active=" << c.active);
-    SpeedProblem p = MakeCase(c, rng);
-    SpeedOptimizer ours(c.n);
-    SpeedOptimizerSettings ref_settings;
-    ref_settings.solver = SpeedSolverKind::kNloptLbfgs;
-    SpeedOptimizer ref(c.n, ref_settings);
-    SpeedSolution a(c.n), b(c.n);
-    Eigen::VectorXd v0(c.n);
-    DefaultInitialSpeeds(p, v0);
-    ours.Solve(p, v0, &a);
-    ref.Solve(p, v0, &b);
-    ExpectWithinBounds(p, b.v);
-    const double Fa = ReferenceObjective(p, a.v), Fb = ReferenceObjective(p, b.v);
-    EXPECT_LE(Fa, Fb + 1e-10 * (1.0 + std::abs(Fb))) << "ours " << Fa << " nlopt " << Fb;
-    // Where NLopt also converged tightly, the two answers agree.
-    if (b.info.kkt_residual < 1e-7 && c.beta > 0.0) {
-      EXPECT_LT((a.v - b.v).lpNorm<Eigen::Infinity>(), 1e-3);
-    }
-  }
-}
-
-TEST(SpeedOptimizer, OtherNloptAlgorithmsRunBehindTheSameInterface) {
-  std::mt19937 rng(99);
-  SpeedProblem p = MakeInstance(20, kHot, 0.11, 0.9, 2.6, rng);
-  SpeedSolution ours(20);
-  SpeedOptimizer(20).Solve(p, &ours);
-  for (SpeedSolverKind kind : {SpeedSolverKind::kNloptTnewton, SpeedSolverKind::kNloptSlsqp, SpeedSolverKind::kNloptMma}) {
-    SpeedOptimizerSettings s;
-    s.solver = kind;
-    SpeedOptimizer opt(20, s);
-    SpeedSolution sol(20);
-    opt.Solve(p, &sol);
-    ExpectWithinBounds(p, sol.v);
-    EXPECT_NE(sol.info.status, SpeedSolveStatus::kInvalidInput);
-    EXPECT_GT(sol.info.function_evaluations, 0);
-    EXPECT_LE(ours.info.objective, sol.info.objective + 1e-10);
-    EXPECT_NEAR(sol.info.objective, ours.info.objective, 1e-4);
-  }
 }
 
 TEST(SpeedOptimizer, BetaZeroInactiveBoundsIsTheClosedFormInverse) {
@@ -439,52 +299,6 @@ TEST(SpeedOptimizer, SolveAllocatesNothing) {
   EXPECT_EQ(st, SpeedSolveStatus::kSolved);
   EXPECT_EQ(st2, SpeedSolveStatus::kSolved);
   EXPECT_EQ(g_allocations.load(), 0);
-}
-
-TEST(TridiagonalBoxQp, SatisfiesTheQpKktConditions) {
-  std::mt19937 rng(11);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
-  for (int n : {1, 2, 5, 100, 2000}) {
-    for (double beta : {0.0, 0.5, 50.0}) {
-      Eigen::VectorXd diag(n), off = Eigen::VectorXd::Constant(std::max(1, n - 1), -2.0 * beta), g(n), lo(n),
-          hi(n), p(n);
-      for (int k = 0; k < n; ++k) {
-        const double deg = (k > 0) + (k + 1 < n);
-        diag[k] = 2.0 * beta * deg + 0.1 + std::abs(u(rng));
-        g[k] = 3.0 * u(rng);
-        lo[k] = -std::abs(u(rng));
-        hi[k] = std::abs(u(rng));
-      }
-      Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1> state = Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1>::Zero(n);
-      TridiagonalBoxQp qp(n);
-      const auto res = qp.Solve(diag, off, g, lo, hi, 200, state, p);
-      ASSERT_TRUE(res.converged);
-      // KKT: z = H p + g; free -> z = 0, at lower -> z >= 0, at upper -> z <= 0.
-      for (int k = 0; k < n; ++k) {
-        double z = g[k] + diag[k] * p[k];
-        if (k > 0) z += off[k - 1] * p[k - 1];
-        if (k + 1 < n) z += off[k] * p[k + 1];
-        ASSERT_GE(p[k], lo[k]);
-        ASSERT_LE(p[k], hi[k]);
-        if (state[k] == 0) {
-          EXPECT_NEAR(z, 0.0, 1e-10);
-        }
-        if (state[k] < 0) { EXPECT_EQ(p[k], lo[k]); EXPECT_GE(z, -1e-12); }
-        if (state[k] > 0) { EXPECT_EQ(p[k], hi[k]); EXPECT_LE(z, 1e-12); }
-      }
-      // From the worst guess (everything at its lower bound) the same answer comes out.
-      Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1> bad = Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1>::Constant(n, -1);
-      Eigen::VectorXd p2(n);
-      const auto res2 = qp.Solve(diag, off, g, lo, hi, 400, bad, p2);
-      ASSERT_TRUE(res2.converged);
-      EXPECT_LT((p2 - p).lpNorm<Eigen::Infinity>(), 1e-9);
-      EXPECT_EQ(bad, state);
-      // Warm start from the answer: one iteration, no change.
-      const auto again = qp.Solve(diag, off, g, lo, hi, 200, state, p);
-      EXPECT_EQ(again.iterations, 1);
-      EXPECT_EQ(again.bound_changes, 0);
-    }
-  }
 }
 
 }  // namespace

@@ -1,4 +1,4 @@
-"""The cell config schema (shared by the supervisor and the daemon) and the key builders."""
+"""The cell config schema (shared by the supervisor and the daemon) and the key builder."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from arcloop.config import schema
-from arcloop.bus.session import Keys
+from arcloop.bus.keys import Keys
 from arcloop.config.cell import CellConfig, ConfigError, load_cell_config
 
 REPO = Path(__file__).resolve().parents[3]
@@ -50,15 +50,19 @@ def test_schema_describes_every_key_with_a_description():
     assert all(r[3] for r in rows), [r for r in rows if not r[3]]
 
 
-def test_python_and_cpp_keys_agree():
+def test_keys_are_the_cores_key_builder():
+    """Python uses the C++ key builder itself (its texts are tested in cpp/tests/bus/keys_test.cpp);
+    what Python relies on: a value type (equal, hashable, picklable) that round-trips heights keys."""
+    import pickle
+
     from arcloop import core
 
-    py, cpp = Keys("cellA"), core.Keys("cellA")
-    assert py.root == cpp.root
-    assert py.alive("daemon") == cpp.alive("daemon")
-    for name in ("daemon_status", "daemon_stats", "robot_state", "camera_frame", "flame_observation",
-                 "speed_plan", "build_status"):
-        assert getattr(py, name) == getattr(cpp, name), name
-    assert py.layer_heights(7) == cpp.layer_heights(7)
+    assert Keys is core.Keys
+    k = Keys("cellA")
+    assert k == Keys("cellA") and k != Keys("cellB") and len({k, Keys("cellA"), Keys("cellB")}) == 2
+    assert pickle.loads(pickle.dumps(k)) == k and k.cell == "cellA"
+    assert k.layer_of_heights_key(k.layer_heights(12)) == 12
+    assert k.layer_of_heights_key(k.layer_heights_all) is None
+    assert k.layer_of_heights_key(Keys("cellB").layer_heights(12)) is None
     with pytest.raises(ValueError, match="cell name"):
-        core.Keys("bad/name")
+        Keys("bad/name")

@@ -9,7 +9,8 @@ import time
 
 import pytest
 
-from arcloop.bus.session import Keys, get_json
+from arcloop.bus.keys import Keys
+from arcloop.bus.session import get_json
 from arcloop.daemon.process import DaemonProcess, wait_for_token
 from arcloop.util.paths import daemon_executable
 from arcloop.config import schema
@@ -36,10 +37,21 @@ def test_daemon_token_status_and_clean_stop_20_times(cell_files, client_session)
             elapsed = time.monotonic() - t0
             assert rc == 0, f"run {i}: exit {rc}: {d.stderr_text}"
             assert elapsed < 2.0, f"run {i}: took {elapsed:.2f} s to stop"
-            assert wait_for_token(client_session, keys.alive("daemon"), False, 5.0), f"run {i}: token still alive"
+            assert wait_for_token(client_session, keys.daemon_alive, False, 5.0), f"run {i}: token still alive"
         finally:
             d.kill()
             d.stop()
+
+
+def test_daemon_answers_on_the_keys_of_the_builder(cell_files, client_session):
+    """The daemon's layer and heights queryables sit on Keys' texts: an unknown layer's heights and a
+    malformed layer spec are answered with errors that name them (not silence, not layer 0)."""
+    keys = Keys(cell_files["cell"])
+    with DaemonProcess(cell_files["daemon"], cell_files["cell"], client_session):
+        with pytest.raises(RuntimeError, match="layer 7: no heights"):
+            get_json(client_session, keys.layer_heights(7), timeout_s=5.0)
+        with pytest.raises(RuntimeError, match="layer: not JSON"):
+            get_json(client_session, keys.daemon_layer, payload=b"{nope", timeout_s=5.0)
 
 
 def test_sigint_also_stops_cleanly(cell_files, client_session):

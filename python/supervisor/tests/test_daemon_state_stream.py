@@ -10,7 +10,8 @@ import numpy as np
 import zenoh
 
 from arcloop import core
-from arcloop.bus.session import Keys, get_json
+from arcloop.bus.keys import Keys
+from arcloop.bus.session import get_json
 from arcloop.daemon.process import DaemonProcess
 
 

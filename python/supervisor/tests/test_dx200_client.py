@@ -1,81 +1,84 @@
-"""DX200 client: the state packet agrees byte for byte with the C++ definition; commands, refusals,
-timeouts and uploads against the emulator (127.0.0.1, free ports)."""
+"""DX200 client: the state packet (the C++ codec through arcloop.dx200.state) read and written word for
+word; commands, refusals, timeouts and uploads against the emulator (127.0.0.1, free ports)."""
 from __future__ import annotations
 
 import socket
 import struct
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from arcloop.dx200 import constants as dx
-from arcloop.dx200.client import (Dx200Client, Dx200Error, Dx200Refused, Dx200State, JobRejected, StateReceiver,
-                                  decode_state, encode_state)
+from arcloop.dx200 import state as dx_state
+from arcloop.dx200.client import Dx200Client, Dx200Error, Dx200Refused, JobRejected, StateReceiver
+from arcloop.dx200.state import Dx200State
 from arcloop.inform import ValidationConfig
 from arcloop.twin.dx200.emulator import Dx200Emulator
 from conftest import FIXTURES
 
-core = pytest.importorskip("arcloop.core")
 # pyftpdlib (the emulator's FTP server) imports asyncore/asynchat, deprecated in 3.11
 pytestmark = pytest.mark.filterwarnings("ignore:The (asyncore|asynchat) module is deprecated:DeprecationWarning")
 FIX = FIXTURES / "inform"
+#: the packet's words by field, as DESIGN.md section 5 lays them out (the test's own reference)
+WORDS = {"robot1_pulses": (2, 8), "robot2_pulses": (8, 14), "station_pulses": (14, 16),
+         "robot1_deg_e4": (20, 26), "robot2_deg_e4": (26, 32), "station_deg_e4": (32, 34)}
 
 
-# ---- the packet: Python and C++ agree ---------------------------------------------------------------
+# ---- the packet ---------------------------------------------------------------------------------------
 def _random_packets(n: int, seed: int = 7) -> list[bytes]:
     rng = np.random.default_rng(seed)
     return [rng.integers(-2**31, 2**31, size=34, dtype=np.int64).astype("<i4").tobytes() for _ in range(n)]
 
 
-def test_python_and_cpp_decode_every_field_alike():
-    assert core.DX200_STATE_BYTES == dx.STATE_BYTES == 136
+def test_decode_reads_every_field_from_its_word_and_encode_gives_the_bytes_back():
+    assert dx_state.STATE_BYTES == 136
     for data in _random_packets(100):
-        py, cc = decode_state(data), core.decode_dx200_state(data)
+        s = dx_state.decode(data)
         words = struct.unpack("<34i", data)
-        assert py.clock == cc.clock == words[0]
-        assert py.flags == cc.flags == words[16] & 0xFFFFFFFF
-        assert py.job_line == cc.job_line == words[18] and py.job_step == cc.job_step == words[19]
-        for name, (a, b) in (("robot1_pulses", (2, 8)), ("robot2_pulses", (8, 14)), ("station_pulses", (14, 16)),
-                             ("robot1_deg_e4", (20, 26)), ("robot2_deg_e4", (26, 32)), ("station_deg_e4", (32, 34))):
-            assert list(getattr(py, name)) == list(np.asarray(getattr(cc, name)).ravel()) == list(words[a:b]), name
-        assert np.allclose(py.robot1_rad(), np.asarray(cc.robot1_rad()).ravel(), rtol=1e-14, atol=1e-15)
-        assert np.allclose(py.station_rad(), np.asarray(cc.station_rad()).ravel(), rtol=1e-14, atol=1e-15)
-        # both encoders give back the same bytes
-        assert encode_state(py) == data == core.encode_dx200_state(cc)
+        assert s.clock == words[0] and s.reserved1 == words[1] and s.reserved17 == words[17]
+        assert s.flags == words[16] & 0xFFFFFFFF
+        assert s.job_line == words[18] and s.job_step == words[19]
+        for name, (a, b) in WORDS.items():
+            assert list(getattr(s, name)) == list(words[a:b]), name
+        assert np.allclose(s.robot1_rad(), np.radians(np.array(words[20:26]) / 1e4), rtol=1e-14, atol=1e-15)
+        assert np.allclose(s.station_rad(), np.radians(np.array(words[32:34]) / 1e4), rtol=1e-14, atol=1e-15)
+        assert dx_state.encode(s) == data
 
 
-def test_encoders_agree_on_a_state_built_field_by_field():
+def test_a_state_built_field_by_field_encodes_into_its_words():
     s = Dx200State(clock=123456, robot1_pulses=np.array([1, -2, 3, -4, 5, -6]), station_pulses=np.array([-7, 8]),
-                   flags=dx.FLAG_RUNNING | dx.FLAG_SERVO_ON, job_line=17, job_step=15,
+                   flags=dx_state.FLAG_RUNNING | dx_state.FLAG_SERVO_ON, job_line=17, job_step=15,
                    robot1_deg_e4=np.array([900000, 0, 0, 0, 0, -1]), station_deg_e4=np.array([1, 2]))
-    c = core.Dx200State()
-    c.clock, c.flags, c.job_line, c.job_step = 123456, dx.FLAG_RUNNING | dx.FLAG_SERVO_ON, 17, 15
-    c.robot1_pulses = np.array([1, -2, 3, -4, 5, -6], np.int32)
-    c.station_pulses = np.array([-7, 8], np.int32)
-    c.robot1_deg_e4 = np.array([900000, 0, 0, 0, 0, -1], np.int32)
-    c.station_deg_e4 = np.array([1, 2], np.int32)
-    assert encode_state(s) == core.encode_dx200_state(c)
-    assert c.running and c.servo_on and s.running and s.servo_on
+    words = struct.unpack("<34i", dx_state.encode(s))
+    assert words[0] == 123456 and words[2:8] == (1, -2, 3, -4, 5, -6) and words[14:16] == (-7, 8)
+    assert words[16] == 0x808 and words[18:20] == (17, 15)
+    assert words[20:26] == (900000, 0, 0, 0, 0, -1) and words[32:34] == (1, 2)
+    assert sum(abs(w) for w in words[8:14] + words[26:32]) == 0 and words[1] == words[17] == 0
+    assert s.running and s.servo_on and s.has(dx_state.FLAG_RUNNING) and not s.has(dx_state.FLAG_HOLD)
     assert s.flag_names() == ["RUNNING", "SERVO_ON"]
     assert s.robot1_rad()[0] == pytest.approx(np.pi / 2, abs=1e-12)
-    s.flags = 0x80000000 | dx.FLAG_HOLD           # the top bit survives both ways
-    assert decode_state(encode_state(s)).flags == s.flags
+    s.flags = 0x80000000 | dx_state.FLAG_HOLD           # the top bit survives both ways
+    assert dx_state.decode(dx_state.encode(s)).flags == s.flags
+    assert not dx_state.decode(dx_state.encode(s)).running
 
 
-def test_wrong_sizes_are_errors_on_both_sides():
+def test_flag_names_are_the_bits_of_word_16():
+    assert dx_state.FLAG_NAMES[0x01] == "STEP" and dx_state.FLAG_NAMES[0x800] == "SERVO_ON"
+    assert sorted(dx_state.FLAG_NAMES) == [1 << b for b in range(12)]
+    assert Dx200State(flags=0xFFF).flag_names() == list(dx_state.FLAGS)
+    assert dx_state.deg_e4(np.radians([90.0, -0.00004, 0.00016, -1.23456])).tolist() == [900000, 0, 2, -12346]
+
+
+def test_wrong_sizes_are_errors():
     for n in (0, 135, 137, 272):
         with pytest.raises(ValueError, match="136"):
-            decode_state(b"\0" * n)
-        with pytest.raises(ValueError, match="136"):
-            core.decode_dx200_state(b"\0" * n)
+            dx_state.decode(b"\0" * n)
 
 
 def test_receiver_skips_bad_datagrams():
     with StateReceiver("127.0.0.1", 0) as rx, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as tx:
-        good = encode_state(Dx200State(clock=42, job_line=3))
+        good = dx_state.encode(Dx200State(clock=42, job_line=3))
         tx.sendto(b"short", ("127.0.0.1", rx.port))
         tx.sendto(good, ("127.0.0.1", rx.port))
         s = rx.recv(2.0)

@@ -19,12 +19,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _dx200_layer import RADIUS_MM, circular_layer
+from _dx200_layer import RADIUS_MM, cell_model, circular_layer, torch_pose
+from arcloop.config.process import load_process
 from arcloop.dx200 import constants as dx
+from arcloop.dx200 import state as dx_state
 from arcloop.dx200.client import Dx200Client, StateReceiver
-from arcloop.inform import WriterConfig, parse_job, write_layer_job
 from arcloop.dx200.joint_limits import load_machine_limits
-from arcloop.twin.dx200.emulator import Dx200Emulator, ma2010_torch_pose
+from arcloop.inform import WriterConfig, layer_job_from_plan, parse_job, write_layer_job
+from arcloop.plan import planner
+from arcloop.twin.dx200.emulator import Dx200Emulator
+from arcloop.twin.dx200.kinematics import CellKinematics
+from arcloop.util.paths import REPO
 from conftest import FIXTURES
 
 pytestmark = pytest.mark.filterwarnings("ignore:The (asyncore|asynchat) module is deprecated:DeprecationWarning")
@@ -39,20 +44,6 @@ def _client(e: Dx200Emulator) -> Dx200Client:
 def _run(c: Dx200Client, job: str, timeout_s: float = 30.0) -> None:
     c.start(job)
     c.wait_until(lambda s: not s.running, timeout_s=timeout_s, period_s=0.02)
-
-
-def test_stand_in_fk_matches_hand_computed_poses():
-    # zero pose: flange at (150 + 1082 + 100, 0, 760 + 200); torch TCP = flange + R_FT-free offset
-    R, p = ma2010_torch_pose(np.zeros(6))
-    assert np.allclose(p, [1332 - 44.37, 0, 960 + 470], atol=1e-9)
-    # J1 = 90 deg turns everything about z
-    _, p90 = ma2010_torch_pose(np.array([math.pi / 2, 0, 0, 0, 0, 0]))
-    assert np.allclose(p90, [0, 1332 - 44.37, 1430], atol=1e-9)
-    # J3 = 90 deg about -y: the forearm (1082, 0, 200) + flange/torch rotate about the elbow at (150, 0, 760)
-    _, p3 = ma2010_torch_pose(np.array([0, 0, math.pi / 2, 0, 0, 0]))
-    fore = np.array([1082 + 100 - 44.37, 0, 200 + 470])
-    Ry = np.array([[0, 0, -1], [0, 1, 0], [1, 0, 0]])      # rotation by +90 deg about -y
-    assert np.allclose(p3, np.array([150, 0, 760]) + Ry @ fore, atol=1e-9)
 
 
 def test_real_jobs_execute_in_order_and_end_at_their_last_position(tmp_path):
@@ -170,8 +161,8 @@ def test_integration_ftp_upload_command_start_udp_timing(tmp_path, layer):
     lines = np.array([p[1] for p in packets])
     assert len(packets) > 1000
     assert np.all(np.diff(clocks) == 4), "one packet per 4 ms of controller time, none lost"
-    running = np.array([bool(p[2] & dx.FLAG_RUNNING) for p in packets])
-    assert all(p[2] & dx.FLAG_SERVO_ON for p in packets[-10:])
+    running = np.array([bool(p[2] & dx_state.FLAG_RUNNING) for p in packets])
+    assert all(p[2] & dx_state.FLAG_SERVO_ON for p in packets[-10:])
     run_lines = lines[running]
     assert np.all(np.diff(run_lines) >= 0), "job lines advance in order"
     seg_lines = [line for _, line in written.segment_lines]
@@ -397,20 +388,42 @@ def test_start_refuses_a_job_whose_child_is_missing(tmp_path, layer):
             assert not c.rstats().running
 
 
-def test_kinematics_length_agrees_with_the_stand_in_fk(layer):
-    from arcloop.twin.dx200.emulator import kinematics_segment_length, tcp_chord_length
-    kin = kinematics_segment_length()
-    if kin is None:
-        pytest.skip("arcloop.core has no kinematics binding or urdf/cell.urdf is missing (branch model not merged)")
+def test_segment_length_is_the_torch_chord_in_the_frame_of_the_move(layer):
+    kin = CellKinematics.from_urdf()
     lj, _ = layer
+    chord = 2 * RADIUS_MM * math.sin(math.pi / 48)           # the circle the layer's joints were solved for
     for k in range(0, 48, 7):
         a = (lj.robot_q[k], lj.robot_q[k + 1], lj.station_q[k], lj.station_q[k + 1])
-        assert kin(*a) == pytest.approx(tcp_chord_length(*a), abs=1e-6)
-    # coordinated: with the table turning under a still torch, the relative path is the table's arc
+        assert kin.segment_length(*a) == pytest.approx(chord, abs=1e-6)
+    # coordinated: with the table turning under a still torch, the relative path is the table's arc,
+    # a chord of the circle the torch point describes about the turntable axis (z of the table frame)
     rq = lj.robot_q[0]
     sq0, sq1 = np.array([0.0, 0.0]), np.array([0.0, 0.1])
-    assert tcp_chord_length(rq, rq, sq0, sq1, coordinated=True) == 0.0
-    assert kin(rq, rq, sq0, sq1, coordinated=True) > 0.0
+    assert kin.segment_length(rq, rq, sq0, sq1) == 0.0
+    p_ST = kin.torch_pose(rq, sq0, coordinated=True)[:3, 3]
+    expect = 2 * math.hypot(p_ST[0], p_ST[1]) * math.sin(0.05)
+    assert expect > 10.0
+    assert kin.segment_length(rq, rq, sq0, sq1, coordinated=True) == pytest.approx(expect, rel=1e-9)
+
+
+def test_pose_interpolation_is_linear_in_position_and_even_in_rotation(layer):
+    from arcloop import core
+    model = cell_model()
+    lj, _ = layer
+    X0, X1 = torch_pose(model, lj.approach_robot_q), torch_pose(model, lj.robot_q[20])
+
+    def angle(R: np.ndarray) -> float:
+        return math.acos(max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0)))
+    assert np.allclose(core.interpolate_pose(X0, X1, 0.0), X0, atol=1e-12)
+    assert np.allclose(core.interpolate_pose(X0, X1, 1.0), X1, atol=1e-12)
+    full = angle(X0[:3, :3].T @ X1[:3, :3])
+    assert full > 0.01
+    for s in (0.25, 0.5, 0.8):
+        X = np.asarray(core.interpolate_pose(X0, X1, s))
+        assert np.allclose(X[:3, 3], (1 - s) * X0[:3, 3] + s * X1[:3, 3], atol=1e-9)
+        assert np.allclose(X[:3, :3].T @ X[:3, :3], np.eye(3), atol=1e-12) and X[3].tolist() == [0, 0, 0, 1]
+        assert angle(X0[:3, :3].T @ X[:3, :3]) == pytest.approx(s * full, abs=1e-9)
+        assert angle(X[:3, :3].T @ X1[:3, :3]) == pytest.approx((1 - s) * full, abs=1e-9)
 
 
 def test_cli_rejects_bad_flags_and_a_taken_port():
@@ -430,13 +443,6 @@ def test_cli_rejects_bad_flags_and_a_taken_port():
 def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path):
     """End to end with the planner: layer 5 of the 45 degree bent tube, joints from the planner's IK,
     durations in the emulator = the plan's nominal torch-path chord / V (an independent reference)."""
-    try:
-        from arcloop.plan import planner
-        from arcloop.config.process import load_process
-    except ImportError:
-        pytest.skip("the planner (branch model) is not merged")
-    from arcloop.inform import layer_job_from_plan
-    from arcloop.util.paths import REPO
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     layer = 5
@@ -466,11 +472,6 @@ def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path)
 def test_movl_moves_the_torch_on_a_straight_line(tmp_path, interpolation):
     """R1-S1-SAMPLE's MOVL C00002 is a long move (J2 about 8 deg): with TCP interpolation every sample
     lies on the chord between the end poses (URDF FK); joint interpolation leaves it by millimetres."""
-    from arcloop.twin.dx200.emulator import TcpLinearPath
-    tcp = TcpLinearPath.from_core()
-    if tcp is None:
-        pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
-    from arcloop import core
     job = parse_job((FIX / "R1-S1-SAMPLE.JBI").read_text())
     movl = next(i for i in job.instructions if i.op == "MOVL")
     with Dx200Emulator(time_scale=400.0, jobs_dir=tmp_path / "JOB", interpolation=interpolation) as emu:
@@ -481,8 +482,8 @@ def test_movl_moves_the_torch_on_a_straight_line(tmp_path, interpolation):
         with c:
             c.svon(True)
             _run(c, job.name, timeout_s=30)
-    model = tcp._model
-    fk = lambda q: np.asarray(core.forward_kinematics(model, "ma2010", q))[:3, 3]  # noqa: E731
+    model = cell_model()
+    fk = lambda q: torch_pose(model, q)[:3, 3]  # noqa: E731
     p0 = fk(dx.pulses_to_rad(np.array(job.position("C00001").values), "MA2010"))
     p1 = fk(dx.pulses_to_rad(np.array(job.position("C00002").values), "MA2010"))
     mid = [p for p in prog if 0.05 < p.fraction < 0.95]

@@ -132,8 +132,24 @@ def test_segment_aggregator_matches_numpy_on_real_tracks():
                 assert s.missing and math.isnan(s.height)
             else:
                 assert not s.missing and s.height == pytest.approx(ref, abs=1e-9)
-    offset, spread, n = core.calibrate_height_offset(out, 80.0)
-    assert n == sum(not s.missing for s in out) and spread >= 0 and math.isfinite(offset)
+    # the last layer's heights calibrate an offset against a flat 80 mm plan: numpy's median of the readings
+    measured = np.array([s.height for s in out])
+    cal = core.calibrate_height_offset(measured, np.full(measured.size, 80.0))
+    assert cal.ok and cal.segments == sum(not s.missing for s in out) and cal.spread_mm >= 0
+    assert cal.offset_mm == pytest.approx(np.nanmedian(measured - 80.0), abs=1e-12)
+
+
+def test_height_offset_calibration_binding():
+    """What Build does with the base layer: median(measured - planned) over the segments with a reading."""
+    planned = np.array([4.0, 4.5, 5.0, 5.5, 6.0])
+    measured = planned + np.array([0.3, np.nan, 0.1, 0.2, 0.6])
+    cal = core.calibrate_height_offset(measured, planned)
+    assert cal.ok and cal.segments == 4 and cal.offset_mm == pytest.approx(0.25, abs=1e-12)
+    few = core.calibrate_height_offset([1.0, np.nan, 2.0], [0.0, 0.0, 0.0])
+    assert not few.ok and few.offset_mm == 0.0 and few.segments == 2
+    assert core.calibrate_height_offset([1.0, np.nan, 2.0], [0.0, 0.0, 0.0], min_segments=2).offset_mm == 1.5
+    with pytest.raises(ValueError, match="2 planned"):
+        core.calibrate_height_offset(measured, planned[:2])
 
 
 def test_camera_model_against_cv2():

@@ -11,11 +11,15 @@ import numpy as np
 import pytest
 
 from _dx200_layer import circular_layer
+from arcloop import core
+from arcloop.config.process import load_process
 from arcloop.dx200 import constants as dx
 from arcloop.inform import (InformSyntaxError, JobWriteError, ValidationConfig, WriterConfig, check_file, check_text,
                             format_job, format_speed, job_name_problem, parse_job, sanitize_job_name, validate,
                             write_layer_job)
 from arcloop.dx200.joint_limits import load_machine_limits
+from arcloop.plan import planner
+from arcloop.util.paths import REPO, URDF_DIR
 from conftest import FIXTURES
 
 FIX = FIXTURES / "inform"
@@ -308,17 +312,9 @@ def test_cli_check_and_write(tmp_path, layer, layer_text):
     assert r.returncode == 1 and "speeds" in r.stderr
 
 
-def test_pulse_tables_agree_with_the_kinematics_model(layer):
-    """dx200_constants (Python, the writer) and the C++ kinematics (the daemon) must convert alike."""
-    try:
-        from arcloop import core
-        CellModel = core.CellModel
-    except (ImportError, AttributeError):
-        pytest.skip("arcloop.core has no kinematics binding (branch model not merged)")
-    from arcloop.util.paths import URDF_DIR
-    model = CellModel.from_urdf_file(str(URDF_DIR / "cell.urdf"))
-    for machine, name in (("MA2010", "ma2010"), ("MA1440", "ma1440"), ("D500B", "d500b")):
-        assert np.allclose(np.asarray(model.pulses_per_degree(name)), dx.PULSES_PER_DEG[machine], rtol=0, atol=1e-9)
+def test_pulse_conversion_rounds_like_the_kinematics_model(layer):
+    """The writer's conversion (dx200 constants) and the C++ kinematics' (the daemon's) give the same pulses."""
+    model = core.CellModel.from_urdf_file(str(URDF_DIR / "cell.urdf"))
     lj, _ = layer
     assert np.array_equal(np.asarray(core.joints_to_pulses(model, "ma2010", lj.robot_q)),
                           dx.rad_to_pulses(lj.robot_q, "MA2010"))
@@ -327,12 +323,6 @@ def test_pulse_tables_agree_with_the_kinematics_model(layer):
 
 
 def test_cli_write_from_a_plan_file(tmp_path):
-    try:
-        from arcloop.plan import planner
-        from arcloop.config.process import load_process
-    except ImportError:
-        pytest.skip("the planner (branch model) is not merged")
-    from arcloop.util.paths import REPO
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     plan.save(tmp_path / "plan.npz")

@@ -269,24 +269,19 @@ def test_plan_cli_json_and_plot(tmp_path):
     assert r.returncode != 0 and "missing.yaml" in r.stderr
 
 
-def test_the_daemons_flattening_is_the_planners():
-    """The daemon measures heights with PolarFlattening (C++), the plan states them with
-    Plan.flatten_height (Python): both must give the same number for any point of the part."""
-    from arcloop import core
+def test_flattened_height_of_a_segments_middle_is_its_planned_height():
+    """The daemon measures a segment as the mean of flattened heights along it (Plan.flatten_height's
+    convention, the core's PolarFlattening): the middle of segment k of layer i must have height h_d[i, k],
+    and points inside the base keep their z."""
     from arcloop.plan.planner import load_part, plan_part
     from arcloop.config.process import load_process
 
     plan = plan_part(load_part(REPO / "config" / "parts" / "bent_tube_45.yaml"),
                      load_process(REPO / "config" / "process" / "er4043_160ipm_hot.yaml"), kinematics=False)
-    rng = np.random.default_rng(7)
     P = plan.p_P[1:]
-    nominal = (0.5 * (P[:, :-1] + P[:, 1:])).reshape(-1, 3)          # the middle of every angled-layer segment
-    jitter = nominal + rng.normal(0.0, 3.0, nominal.shape)           # and points around them
+    middle = 0.5 * (P[:, :-1] + P[:, 1:])                            # [L-1, N, 3]
+    np.testing.assert_allclose(plan.flatten_height(middle), plan.h_d[1:], atol=1e-6)
+    rng = np.random.default_rng(7)
     below = np.c_[rng.uniform(-25, 25, 50), rng.uniform(-25, 25, 50), rng.uniform(0, 3.9, 50)]  # inside the base
-    pts = np.vstack([nominal, jitter, below])
-    cpp = core.polar_flattened_height(pts, plan.axis_point_P, plan.axis_dir_P, plan.layer_angle_rad,
-                                      plan.base_thickness_mm)
-    np.testing.assert_allclose(cpp, plan.flatten_height(pts), rtol=0, atol=1e-9)
-    # and a segment's planned height is the height of its middle (what the daemon's per-segment
-    # mean of observations along the segment estimates)
-    np.testing.assert_allclose(cpp[: len(nominal)], plan.h_d[1:].reshape(-1), atol=1e-6)
+    np.testing.assert_array_equal(plan.flatten_height(below), below[:, 2])
+    assert plan.flatten_height(middle[3, 7]).shape == ()

@@ -151,27 +151,27 @@ def test_arc_off_dropouts_and_spatter():
     assert found >= 5
 
 
-def test_frame_message_python_and_cpp_agree():
-    core = pytest.importorskip("arcloop.core")
-    if not hasattr(core, "decode_frame_message"):
-        pytest.skip("arcloop.core built without frame_message")
+def test_frame_message_round_trip():
     rng = np.random.default_rng(1)
     px = rng.integers(0, 65535, size=(240, 320), dtype=np.uint16)
     msg = frames.encode_frame(px, timestamp_ns=1_700_000_000_123_456_789, frame_index=99, job_line=12, layer=4,
                               flags=frames.FLAG_ARC_ON)
-    head, out = core.decode_frame_message(msg)
-    assert head == {"version": 1, "header_size": 40, "width": 320, "height": 240, "dtype": 1,
-                    "flags": frames.FLAG_ARC_ON, "timestamp_ns": 1_700_000_000_123_456_789, "frame_index": 99,
-                    "job_line": 12, "layer": 4}
+    assert len(msg) == frames.HEADER_SIZE + 240 * 320 * 2 and msg[:4] == frames.MAGIC
+    head, out = frames.decode_frame(msg)
+    assert (head.width, head.height, head.dtype, head.flags, head.timestamp_ns, head.frame_index, head.job_line,
+            head.layer, head.version, head.header_size) == (320, 240, frames.DTYPE_UINT16, frames.FLAG_ARC_ON,
+                                                            1_700_000_000_123_456_789, 99, 12, 4, frames.VERSION,
+                                                            frames.HEADER_SIZE)
+    assert head.arc_on and not head.arc_visible
     np.testing.assert_array_equal(out, px)
-    cmsg = core.encode_frame_message(px, 1_700_000_000_123_456_789, 99, 12, 4, frames.FLAG_ARC_ON)
-    assert cmsg == msg
-    h8, p8 = frames.decode_frame(core.encode_frame_message(px[:5, :7].astype(np.uint8), -5, 0))
-    assert h8.dtype == frames.DTYPE_UINT8 and h8.timestamp_ns == -5 and p8.shape == (5, 7)
-    with pytest.raises(ValueError, match="magic"):
-        core.decode_frame_message(b"XXXX" + msg[4:])
-    with pytest.raises(ValueError):
-        core.decode_frame_message(msg[:-1])
+    assert not out.flags.writeable  # a view of the immutable message, not a copy
+    h8, p8 = frames.decode_frame(frames.encode_frame(px[:5, :7].astype(np.uint8), -5, 0))
+    assert h8.dtype == frames.DTYPE_UINT8 and h8.timestamp_ns == -5 and h8.job_line == -1 and p8.shape == (5, 7)
+    np.testing.assert_array_equal(p8, px[:5, :7].astype(np.uint8))
+    strided = px[10:20:2, ::3]  # rows and columns not contiguous
+    hs, ps = frames.decode_frame(bytearray(frames.encode_frame(strided, 0, 1, flags=0x1FF)))
+    np.testing.assert_array_equal(ps, strided)
+    assert hs.flags == 0xFF and hs.arc_on and hs.arc_visible
 
 
 def test_frame_message_rejects_malformed():
@@ -180,17 +180,24 @@ def test_frame_message_rejects_malformed():
     assert len(msg) == 40 + 12
     with pytest.raises(frames.FrameError, match="shorter"):
         frames.decode_frame(msg[:10])
-    with pytest.raises(frames.FrameError, match="expected 52"):
+    with pytest.raises(frames.FrameError, match="does not match"):
         frames.decode_frame(msg + b"\0")
     with pytest.raises(frames.FrameError, match="version"):
         frames.decode_frame(msg[:4] + b"\x02\x00" + msg[6:])
-    with pytest.raises(frames.FrameError):
+    with pytest.raises(frames.FrameError, match="magic"):
+        frames.decode_frame(b"XXXX" + msg[4:])
+    with pytest.raises(frames.FrameError, match="dtype"):
+        frames.decode_frame(msg[:12] + b"\x07" + msg[13:])
+    with pytest.raises(frames.FrameError, match="uint16 or uint8"):
         frames.encode_frame(np.zeros((2, 2), np.float32), 0, 0)
+    with pytest.raises(frames.FrameError, match="out of range"):
+        frames.encode_frame(np.zeros((0, 3), np.uint16), 0, 0)
 
 
 def test_frames_published_over_zenoh_on_loopback():
     zenoh = pytest.importorskip("zenoh")
-    from arcloop.bus.session import Keys, open_session
+    from arcloop.bus.keys import Keys
+    from arcloop.bus.session import open_session
     from arcloop.config.cell import ZenohConfig
     from arcloop.util.netutil import free_tcp_port
 
@@ -221,40 +228,99 @@ def test_frames_published_over_zenoh_on_loopback():
         a.close()
 
 
-def test_twin_camera_renders_at_the_frame_rate_of_controller_time():
-    core = pytest.importorskip("arcloop.core")
-    if not all(hasattr(core, n) for n in ("FlameTracker", "CameraModel", "CellModel")):
-        pytest.skip("arcloop.core without the flame/kinematics bindings")
-    from arcloop.config.cell import CameraConfig
-    from arcloop.util.paths import REPO
-    from arcloop.twin.event_glue import TwinCamera
-    from arcloop.twin.dx200.emulator import ProgressSample
-    from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
+class _Declared:
+    def __init__(self, sent: list | None = None) -> None:
+        self.sent = sent
 
-    cell = core.CellModel.from_urdf_file(str(REPO / "urdf" / "cell.urdf"))
-    cam = camera_model_from_cell(CameraConfig())
-    view = CellCameraView(cell, cam)
-    q0 = np.array([0.0, 0.35, -0.25, 0.0, -0.9, 0.0])
-    q_cam, info = _look_at_torch(view, core, view.arc_point_W(q0))
-    assert info["status"] == "solved"
-    renderer = Renderer(RendererConfig(fps=30.0, arc_invisible_probability=0.0, dropout_probability=0.0),
-                        projector=camera_model_projector(cam), seed=1)
-    camera = TwinCamera(renderer, view, q_cam)
+    def put(self, payload: bytes) -> None:
+        self.sent.append(payload)
+
+    def undeclare(self) -> None:
+        pass
+
+
+class _FakeSession:
+    """The Zenoh calls of TwinCell.start, in process: published frames are kept."""
+
+    def __init__(self) -> None:
+        self.frames: list[bytes] = []
+
+    def declare_publisher(self, key, **kw) -> _Declared:
+        return _Declared(self.frames)
+
+    def declare_queryable(self, key, cb) -> _Declared:
+        return _Declared()
+
+    def liveliness(self) -> _FakeSession:
+        return self
+
+    def declare_token(self, key) -> _Declared:
+        return _Declared()
+
+
+def test_twin_cell_camera_renders_at_the_frame_rate_of_controller_time():
+    """A layer run on the twin cell: one frame per 1/fps of controller time while the job runs, none
+    skipped, the flame where the kinematics put the torch axis, no flame before the arc strikes."""
+    from arcloop import core
+    from arcloop.config.cell import load_cell_config
+    from arcloop.config.process import load_process
+    from arcloop.dx200.client import Dx200Client
+    from arcloop.inform import WriterConfig, layer_job_from_plan, parse_job, write_layer_job
+    from arcloop.plan import planner
+    from arcloop.twin.cell import TwinCell, TwinSettings
+    from arcloop.twin.plant import default_plant_params
+    from arcloop.util.paths import REPO
+
+    plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
+                             load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
+    layer, fps = 5, 30.0
+    session = _FakeSession()
+    cell = TwinCell(load_cell_config(REPO / "config/cell.yaml"), plan, default_plant_params(), session, None,
+                    TwinSettings(time_scale=20.0, fps=fps))
+    rendered, samples = [], {}
+    render = cell.renderer.render
+    cell.renderer.render = lambda scene: rendered.append(render(scene)) or rendered[-1]
+    cell.emu.on_progress(lambda p: samples.__setitem__(int(round(p.time_s * 1e9)), p.robot_q))
+    written = write_layer_job(layer_job_from_plan(plan, layer), WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0))
+    cell.start()
+    try:
+        c = Dx200Client("127.0.0.1", cell.emu.ports["command_port"], cell.emu.ports["ftp_port"], timeout_s=3.0)
+        with c:
+            for f, text in written.files.items():
+                c.upload_job(f, text)
+            c.svon(True)
+            c.start(written.main)
+            c.wait_until(lambda st: not st.running, timeout_s=120, period_s=0.05)
+        run_s = cell.emu.sim_time
+    finally:
+        cell.stop()
+    t = np.array([f.t_ns for f in rendered]) * 1e-9
+    dt = cell.emu._clock.dt                                   # controller time per clock step
+    assert len(rendered) == pytest.approx(run_s * fps, abs=2)
+    assert np.all(np.abs(np.diff(t) - 1 / fps) <= dt + 1e-9), "one frame per 1/fps, none skipped"
+    assert len(session.frames) == sum(f.delivered for f in rendered) == cell.frames_sent > 0.9 * len(rendered)
+    # the flame lies on the torch axis as the kinematics put it, seen through the cell's camera
+    job = parse_job(written.files[written.main + ".JBI"])
+    arcon = next(i.index for i in job.instructions if i.op == "ARCON")
+    arcof = next(i.index for i in job.instructions if i.op == "ARCOF")
+    X_WC = np.asarray(core.forward_kinematics(cell.model, "ma1440", cell.camera_q[layer], "flange")) @ cell.X_FC
     tracker = core.FlameTracker()
-    # 250 Hz controller samples for 2 s, the torch sweeping slowly, arc on after 0.5 s
-    t = np.arange(0, 2.0, 0.004)
-    errs = []
-    for ti in t:
-        q = q0 + np.array([0.01 * ti, 0.0, 0.0, 0.0, 0.0, 0.0])
-        before = camera.frames
-        camera.on_progress(ProgressSample(float(ti), "L1", 7 if ti >= 0.5 else 2, 3, 0.5, q, np.zeros(2), ti >= 0.5))
-        if camera.frames > before and ti >= 0.6:
-            f = camera.last_frame
-            assert f.job_line == 7 and f.t_ns == int(round(ti * 1e9))
-            det = tracker.detect(f.pixels)
-            uv = cam.project_world(view.X_WC(q_cam), view.arc_point_W(q))
-            errs.append(np.hypot(det.u - uv[0], det.v - uv[1]))
-    assert camera.frames == pytest.approx(60, abs=1)
-    assert np.median(errs) < 0.5
-    # before the arc struck: no flame in the frames
-    assert camera.last_frame.flags & 1
+    dist = []
+    for f in rendered:
+        welding = arcon < f.job_line < arcof
+        assert bool(f.flags & frames.FLAG_ARC_ON) == welding, (f.job_line, f.flags)
+        if not welding:
+            continue
+        if not f.flags & frames.FLAG_ARC_VISIBLE:
+            continue
+        X_WT = np.asarray(core.forward_kinematics(cell.model, "ma2010", samples[f.t_ns]))
+        a, b = (np.asarray(cell.camera.project_world(X_WC, X_WT[:3, 3] + d * X_WT[:3, 2]), float) for d in (0, 20))
+        det = tracker.detect(f.pixels)
+        n = np.array([b[1] - a[1], a[0] - b[0]]) / np.linalg.norm(b - a)
+        dist.append(abs(np.dot(np.array([det.u, det.v]) - a, n)))
+    assert len(dist) > 0.8 * sum(bool(f.flags & frames.FLAG_ARC_ON) for f in rendered) > 0
+    print(f"{len(rendered)} frames in {run_s:.1f} s, {len(dist)} with the flame: off the torch axis by "
+          f"{np.median(dist):.3f} px (median), {np.max(dist):.3f} px (max)")
+    assert np.median(dist) < 0.5 and np.max(dist) < 2.0, np.max(dist)
+    first_on = next(k for k, f in enumerate(rendered) if f.flags & frames.FLAG_ARC_ON)
+    assert first_on > 0 and all(f.job_line <= arcon for f in rendered[:first_on])

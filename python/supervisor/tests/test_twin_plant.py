@@ -177,28 +177,47 @@ def test_calibrated_plant_replays_the_real_open_loop_build():
         assert np.sqrt(np.nanmean((ew - r.error)[1:] ** 2)) < 1.0
 
 
-def test_twin_welder_deposits_what_the_controller_drove():
-    """Emulator events of one reverse layer -> the plant gets the driven speeds in path order."""
-    from arcloop.twin.event_glue import TwinWelder
-    from arcloop.twin.dx200.emulator import ArcEvent, SegmentEvent
+def test_twin_cell_deposits_a_layer_at_the_speeds_of_its_uploaded_job():
+    """The twin cell's controller runs a reverse layer: the plant gets the job's own V= speeds, back in
+    path order; a job whose welding moves do not match the part's segments deposits nothing."""
+    from _dx200_layer import circular_layer
+    from arcloop.config.cell import load_cell_config
+    from arcloop.config.process import load_process
+    from arcloop.dx200.client import Dx200Client
+    from arcloop.inform import WriterConfig, format_speed, layer_job_from_plan, write_layer_job
+    from arcloop.plan import planner
+    from arcloop.twin.cell import TwinCell, TwinSettings
+    from arcloop.util.paths import REPO
 
-    n = 6
-    ref = Plant(quiet(arc_power_w=0.0), n, SEG)
-    plant = Plant(quiet(arc_power_w=0.0), n, SEG)
-    welder = TwinWelder(plant)
-    v_path = np.array([4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
-    welder.on_segment(SegmentEvent("end", 0.0, "L1", 3, 1, "MOVL", 2.0, 10.0, 5.0))   # arc off: ignored
-    welder.on_arc(ArcEvent(0.0, True, "L1", 4, 216))
-    t = 0.0
-    for k in range(n - 1, -1, -1):                     # driven from the last segment back to the first
-        d = SEG / v_path[k]
-        welder.on_segment(SegmentEvent("start", t, "L1", 5 + k, k, "MOVL", d, SEG, float(v_path[k])))
-        welder.on_segment(SegmentEvent("end", t + d, "L1", 5 + k, k, "MOVL", d, SEG, float(v_path[k])))
-        t += d
-    welder.on_arc(ArcEvent(t, False, "L1", 12, None))
-    welder.on_segment(SegmentEvent("end", t, "L1", 13, 9, "MOVL", 1.0, 10.0, 9.0))     # after ARCOF: ignored
-    res = welder.finish_layer(-1)
-    expect = ref.deposit_layer(v_path, -1, noise=True)
-    np.testing.assert_allclose(res.dh_mm, expect.dh_mm)
-    with pytest.raises(ValueError, match="arc-on linear moves"):
-        welder.finish_layer(1)
+    plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
+                             load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
+    layer = 5
+    assert plan.directions[layer] == -1 and not plan.is_base[layer]
+    plan.v_nom[layer] = np.linspace(4.0, 12.0, plan.n_segments)      # not symmetric: the order shows
+    params = quiet(arc_power_w=0.0, initial_energy_j=0.0)
+    cell = TwinCell(load_cell_config(REPO / "config/cell.yaml"), plan, params, None, None,
+                    TwinSettings(time_scale=400.0))
+    writer = WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0)
+    wrong, _ = circular_layer(name=f"BENT_TUBE_45_L{layer + 1:03d}")     # 48 welding moves, the part has 50
+    jobs = [write_layer_job(wrong, writer), write_layer_job(layer_job_from_plan(plan, layer), writer)]
+    cell.emu.start()
+    try:
+        c = Dx200Client("127.0.0.1", cell.emu.ports["command_port"], cell.emu.ports["ftp_port"], timeout_s=3.0)
+        with c:
+            c.svon(True)
+            layers = []
+            for written in jobs:
+                for f, text in written.files.items():
+                    c.upload_job(f, text)
+                c.start(written.main)
+                c.wait_until(lambda st: not st.running, timeout_s=60, period_s=0.02)
+                layers.append(cell.plant.layers)
+    finally:
+        cell.emu.stop()
+    assert layers == [0, 1]
+    pts = np.asarray(plan.path_xy, float)
+    ref = Plant(params, plan.n_segments, np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1))
+    v_path = np.array([float(format_speed(v)) for v in plan.v_nom[layer]])   # the job's V=, in path order
+    ref.deposit_layer(v_path, -1, planned_surface_mm=np.asarray(plan.h_d[layer - 1], float))
+    np.testing.assert_allclose(cell.plant.segment_heights(), ref.segment_heights(), rtol=1e-12)
+    assert np.ptp(np.diff(ref.segment_heights())) > 0 and np.all(np.diff(ref.segment_heights()) < 0)

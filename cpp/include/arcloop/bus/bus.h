@@ -1,7 +1,7 @@
 #pragma once
 // The message bus between the daemon, the supervisor and the twin: publish/subscribe,
-// query/queryable and liveliness on key expressions `arcloop/<cell>/...` (README "Zenoh
-// keys"). Payloads are bytes: JSON text for low-rate messages, a binary header + pixels
+// query/queryable and liveliness on key expressions `arcloop/<cell>/...` (built by
+// Keys, keys.h). Payloads are bytes: JSON text for low-rate messages, a binary header + pixels
 // for frames. The Zenoh implementation (zenoh_bus.h) runs on an embedded CPython; a
 // native binding can replace it behind this interface.
 //
@@ -96,26 +96,6 @@ class Bus {
                                                            bool history) = 0;
   /// Undeclares everything still declared and closes the session. Idempotent.
   virtual void Close() = 0;
-};
-
-/// Key builders for `arcloop/<cell>/...`; the same names as arcloop.bus.Keys in Python.
-class Keys {
- public:
-  explicit Keys(std::string cell);
-  const std::string& cell() const { return cell_; }
-  std::string Root() const;                               ///< arcloop/<cell>
-  std::string Alive(const std::string& who) const;        ///< arcloop/<cell>/alive/<who>
-  std::string DaemonStatus() const;                       ///< arcloop/<cell>/daemon/status (queryable)
-  std::string DaemonStats() const;                        ///< arcloop/<cell>/daemon/stats (publication)
-  std::string RobotState() const;                         ///< arcloop/<cell>/robot/state
-  std::string CameraFrame() const;                        ///< arcloop/<cell>/camera/frame
-  std::string FlameObservation() const;                   ///< arcloop/<cell>/flame/observation
-  std::string LayerHeights(int layer) const;              ///< arcloop/<cell>/layer/<n>/heights
-  std::string SpeedPlan() const;                          ///< arcloop/<cell>/speed/plan (queryable)
-  std::string BuildStatus() const;                        ///< arcloop/<cell>/build/status
-
- private:
-  std::string cell_;
 };
 
 }  // namespace arcloop

@@ -1,4 +1,5 @@
 #pragma once
+// Frame letters and notation (X_AB, p_AB_C): docs/frames.md.
 // CameraModel: the IR camera's pinhole intrinsics and OpenCV lens distortion, and its mounting
 // on the MA1440 flange (hand-eye transform).
 //

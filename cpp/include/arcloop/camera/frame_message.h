@@ -1,6 +1,7 @@
 #pragma once
 // FrameMessage: the camera-frame message on arcloop/<cell>/camera/frame (a fixed 40-byte
-// little-endian header + row-major pixels), the C++ mirror of python/supervisor/arcloop/frames.py.
+// little-endian header + row-major pixels). The only definition of the layout: Python's
+// arcloop.bus.frames encodes and decodes through the binding (cpp/src/python/frame_message_py.cpp).
 //
 // Layout (offset: field): 0 magic "ALFR"; 4 u16 version (1); 6 u16 header_size (40);
 // 8 u16 width; 10 u16 height; 12 u8 dtype (1 uint16, 2 uint8); 13 u8 flags (bit 0 arc on,
@@ -51,5 +52,14 @@ FrameDecodeStatus DecodeFrameMessage(std::string_view message, FrameHeader* head
 /// Not real time (allocates): header + pixels of a CV_16UC1 or CV_8UC1 image. The header's
 /// width/height/dtype are taken from the image. Throws InvalidArgument on other types.
 std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels);
+
+/// The message size (bytes, header + pixels) of `pixels`. Throws InvalidArgument unless they are
+/// CV_16UC1 or CV_8UC1 with 1..65535 rows and columns (what EncodeFrameMessage accepts).
+std::size_t FrameMessageSize(const cv::Mat& pixels);
+
+/// EncodeFrameMessage into a buffer the caller owns (no allocation), for callers that would
+/// otherwise copy the string once more (the Python binding writes straight into a bytes object).
+/// `size` must be FrameMessageSize(pixels); throws InvalidArgument otherwise.
+void EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels, char* out, std::size_t size);
 
 }  // namespace arcloop

@@ -13,6 +13,7 @@
 #include <nlohmann/json.hpp>
 
 #include "arcloop/bus/bus.h"
+#include "arcloop/bus/keys.h"
 #include "arcloop/dx200/dx200_state.h"
 #include "arcloop/daemon/cell_config.h"
 #include "arcloop/daemon/camera_source.h"

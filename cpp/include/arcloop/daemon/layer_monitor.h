@@ -1,9 +1,9 @@
 #pragma once
 // The daemon's real-time measurement path, one layer at a time:
 //
-//   state stream -> joint states + job-line timeline
+//   state stream -> joint states (JointStateBuffer) + job lines (JobLineTimeline)
 //   camera frames -> flame (FlameTracker) -> height (HeightEstimator, joints interpolated to
-//   the frame's time) -> segment (job line at the frame's time) -> SegmentAggregator
+//   the frame's time) -> segment (job line at the frame's time, SegmentLines) -> SegmentAggregator
 //   job end (RUNNING falls) -> per-segment heights on arcloop/<cell>/layer/<n>/heights
 //
 // Threads: the state thread calls OnState (real time); one frame thread owns the tracker,
@@ -25,6 +25,7 @@
 #include <nlohmann/json.hpp>
 
 #include "arcloop/bus/bus.h"
+#include "arcloop/bus/keys.h"
 #include "arcloop/camera/camera_model.h"
 #include "arcloop/dx200/dx200_state.h"
 #include "arcloop/flame/flame_tracker.h"
@@ -33,6 +34,7 @@
 #include "arcloop/kinematics/kinematics.h"
 #include "arcloop/height/segment_aggregator.h"
 #include "arcloop/daemon/frame_queue.h"
+#include "arcloop/daemon/job_line_timeline.h"
 
 namespace arcloop::daemon {
 
@@ -60,6 +62,17 @@ struct LayerMonitorOptions {
   HeightEstimatorOptions height;
   SegmentAggregatorOptions aggregation;
 };
+
+/// What one processed frame gave: the "status" of its arcloop/<cell>/flame/observation message,
+/// published as the integer value.
+enum class ObservationStatus : int {
+  kNoFlame = 0,     ///< no flame in the frame
+  kFlame = 1,       ///< flame at (u, v), no height: no layer armed, no joint state, no ray, degenerate
+  kHeight = 2,      ///< a height whose ray meets the torch axis within max_ray_axis_distance
+  kPoorHeight = 3,  ///< a height whose ray misses the torch axis by more (HeightStatus::kPoorQuality)
+};
+/// "no_flame", "flame", "height", "poor_height".
+const char* ToString(ObservationStatus status);
 
 class LayerMonitor {
  public:
@@ -92,14 +105,14 @@ class LayerMonitor {
   struct Observation {
     double t{0}, u{0}, v{0}, height{0}, quality{0};
     std::int64_t frame{0};
-    int layer{-1}, segment{-1}, area{0}, status{0};
+    int layer{-1}, segment{-1}, area{0};
+    ObservationStatus status{ObservationStatus::kNoFlame};
   };
   void FrameLoop();
   void PublishLoop();
   // False: the joint states do not reach the frame's time yet (the state stream is behind the
   // camera); the frame stays in the queue and is tried again.
   bool ProcessFrame(const Frame& frame, ActiveLayer* layer);
-  int JobLineAt(double t) const;
   void RecordLatency(int stage, double seconds);
 
   Bus& bus_;
@@ -114,13 +127,7 @@ class LayerMonitor {
   std::unique_ptr<Publisher> observation_pub_;
   std::unique_ptr<Declaration> heights_queryable_;
 
-  // Job-line timeline (writer: state thread; reader: frame thread). Torn reads are caught by
-  // the per-slot sequence number.
-  static constexpr int kTimeline = 2048;
-  std::unique_ptr<std::atomic<double>[]> line_t_;
-  std::unique_ptr<std::atomic<int>[]> line_v_;
-  std::unique_ptr<std::atomic<std::uint64_t>[]> line_seq_;
-  std::atomic<std::uint64_t> line_head_{0};
+  JobLineTimeline timeline_;  // writer: state thread; reader: frame thread
 
   // Job-end detection (state thread), consumed by the frame thread.
   std::atomic<int> armed_layer_{-1};

@@ -1,14 +1,15 @@
 #pragma once
+// Frame letters and notation (X_AB, p_AB_C): docs/frames.md.
 // HeightEstimator: one flame observation (a pixel at a time) -> the layer height there.
 //
 // Frames (Drake-style): W world (MA2010 base), T torch TCP (z_T = torch axis, pointing to the
 // work), F MA1440 flange, C camera optical frame (X_WC = X_WF * X_FC, X_FC = the hand-eye
 // transform held by the CameraModel), S positioner table TCP, P part frame (X_WP = X_WS * X_SP),
-// R a point on the layer's rotation axis. Units: mm, rad, s.
+// M the flame point, R a point on the layer's rotation axis. Units: mm, rad, s.
 //
 // Method (DESIGN.md §3): the pixel is undistorted into a unit ray in C and carried into W; the
-// flame point F is the point on the torch axis (through p_WTo along z_T) closest to that ray,
-// and the distance between ray and axis there is the observation's quality. F goes into the
+// flame point M is the point on the torch axis (through p_WTo along z_T) closest to that ray,
+// and the distance between ray and axis there is the observation's quality. M goes into the
 // part frame, is "flattened" by rotating it by -angle about the layer's rotation axis (through
 // the point of rotation), and height = z of the flattened point - base_thickness - height_offset.
 // With angle = 0 (flat layers) the height is the part-frame height above the base plate's top.
@@ -28,22 +29,22 @@ namespace arcloop {
 struct LayerFlattening {
   Eigen::Vector3d p_PR_P = Eigen::Vector3d::Zero();  ///< a point on the rotation axis (mm)
   Eigen::Vector3d axis_P = Eigen::Vector3d::UnitY();  ///< axis direction (unit; normalised on use)
-  double angle = 0.0;                                  ///< the layer's rotation (rad); F is rotated by -angle
+  double angle = 0.0;                                  ///< the layer's rotation (rad); M is rotated by -angle
 };
 
-/// How a flame point in the part frame P becomes a flattened height (mm above the table) for an
+/// How a flame point M in the part frame P becomes a flattened height (mm above the table) for an
 /// angled-layer part: the planner's convention (arcloop.planner.Plan.flatten_height, tested to agree).
 /// LayerFlattening's rigid rotation gives the deviation from the layer's own plane instead, since
 /// every layer plane of such a part passes through the rotation axis; the daemon uses this one. With d = p - axis point, r and phi
 /// the polar radius and angle of d about the axis (phi from the part's x direction towards z),
 /// height = base + r * phi * sin(theta) / theta; points below the axis plane keep their z.
 struct PolarFlattening {
-  Eigen::Vector3d p_PA_P = Eigen::Vector3d::Zero();  ///< a point on the rotation axis (mm, in P)
+  Eigen::Vector3d p_PR_P = Eigen::Vector3d::Zero();  ///< a point R on the rotation axis (mm, in P)
   Eigen::Vector3d axis_P = Eigen::Vector3d::UnitY();  ///< axis direction (unit, in P)
   double theta = 0.0;                                  ///< layer angle (rad); 0: flat layers, height = z
   double base_thickness = 0.0;                         ///< base thickness (mm)
-  /// Real time. The flattened height of p_PF_P (mm).
-  double Height(const Eigen::Vector3d& p_PF_P) const;
+  /// Real time. The flattened height of the flame point p_PM_P (mm).
+  double Height(const Eigen::Vector3d& p_PM_P) const;
 };
 
 struct HeightEstimatorOptions {
@@ -70,9 +71,9 @@ struct HeightObservation {
   HeightStatus status = HeightStatus::kNoRay;
   double height = 0.0;             ///< mm (valid for kOk and kPoorQuality)
   double ray_axis_distance = 0.0;  ///< mm: the quality figure
-  double axis_offset = 0.0;        ///< F along the torch axis from the TCP (mm, + along z_T)
-  Eigen::Vector3d p_WF = Eigen::Vector3d::Zero();       ///< flame point in W (mm)
-  Eigen::Vector3d p_PF_P = Eigen::Vector3d::Zero();     ///< flame point in P (mm)
+  double axis_offset = 0.0;        ///< M along the torch axis from the TCP (mm, + along z_T)
+  Eigen::Vector3d p_WM = Eigen::Vector3d::Zero();       ///< flame point M in W (mm)
+  Eigen::Vector3d p_PM_P = Eigen::Vector3d::Zero();     ///< flame point M in P (mm)
   Eigen::Vector3d p_flat_P = Eigen::Vector3d::Zero();   ///< after flattening, in P (mm)
   JointInterpolationStatus joint_status = JointInterpolationStatus::kOk;
 };

@@ -1,4 +1,5 @@
 #pragma once
+// Frame letters and notation (heights in the part frame P): docs/frames.md.
 // SegmentAggregator: per-segment layer heights from many flame observations.
 //
 // Each observation is tagged with the segment (the job line / MOVL of the layer that was running
@@ -75,19 +76,5 @@ class SegmentAggregator {
   std::uint64_t out_of_range_ = 0;
   std::uint64_t overflow_ = 0;
 };
-
-/// Result of the base-layer offset calibration.
-struct HeightOffsetCalibration {
-  double offset = 0.0;  ///< mm, to subtract from every height (HeightEstimatorOptions::height_offset)
-  double spread = 0.0;  ///< robust spread of the per-segment offsets (1.4826 * MAD, mm)
-  int segments = 0;     ///< segments used
-};
-
-/// Calibrates the height offset once on the base layer: `measured` are its per-segment heights
-/// computed with a zero offset, `true_height` the known height of that surface (mm). The offset is
-/// the median over non-missing segments of (height - true_height). Throws InvalidArgument when
-/// fewer than min_segments segments have a reading.
-HeightOffsetCalibration CalibrateHeightOffset(const std::vector<SegmentHeight>& measured, double true_height,
-                                              int min_segments = 3);
 
 }  // namespace arcloop

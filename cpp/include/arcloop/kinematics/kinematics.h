@@ -1,4 +1,5 @@
 #pragma once
+// Frame letters and notation (X_AB, p_AB_C): docs/frames.md.
 // Kinematics of the cell: the MA2010 welding robot with its torch, the MA1440 camera robot
 // with its camera, and the D500B 2-axis positioner, loaded from one URDF (urdf/cell.urdf)
 // with urdfdom into KDL chains (the KDL tree is built here; no kdl_parser).
@@ -6,7 +7,8 @@
 // Frames (Drake-style names):
 //   W  world = the MA2010 base frame (DESIGN.md section 4 places every machine in it)
 //   B  a machine's base frame (link `<prefix>_base_link`)
-//   F  a robot's flange (Yaskawa convention: z out of the flange, x down at the zero pose)
+//   F  a machine's flange (ToolFrame::kFlange): the robot flange (Yaskawa convention: z out of the
+//      flange, x down at the zero pose); for the D500B the turntable joint frame
 //   T  the torch TCP on the MA2010 flange (z = torch axis, pointing from the torch to the work)
 //   C  the camera optical frame on the MA1440 flange (z = optical axis, x right, y down in the image);
 //      the URDF's X_FC is a hand-eye placeholder: a calibrated one composes as X_WC = X_WF(q) * X_FC
@@ -81,7 +83,7 @@ class CellModel {
   const Eigen::VectorXd& pulses_per_degree(Machine m) const;
   /// Pose of the machine's base B in the world W (identity when the URDF has no world link).
   const Eigen::Isometry3d& X_WB(Machine m) const;
-  /// Fixed pose of the tool frame in the flange frame (X_FT, X_FC, or X_S'S for the table).
+  /// Fixed pose of the tool frame in the flange frame F: X_FT (MA2010), X_FC (MA1440), X_FS (D500B).
   const Eigen::Isometry3d& X_FTool(Machine m) const;
   /// The file or source the model came from.
   const std::string& source() const;

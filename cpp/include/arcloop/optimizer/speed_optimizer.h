@@ -17,15 +17,16 @@
 // max(f'^2 - r f'', f'^2) far from it (a symmetric M-matrix, better steps from a poor start); solves
 // the box-constrained QP
 //   min g^T p + 1/2 p^T H p,  v_min - v <= p <= v_max - v
-// with a primal-dual active-set method (several bound changes per iteration, one O(n) Thomas solve per
-// iteration, warm-started from the previous active set), then an Armijo backtracking line search on the
-// true objective (its decrease evaluated without cancellation). It stops when the projected-gradient KKT
-// residual of the TRUE objective, max_k |P(v - g) - v|_k, is below the tolerance.
+// with a primal-dual active-set method (TridiagonalBoxQp, tridiagonal_box_qp.h: several bound changes
+// per iteration, one O(n) Thomas solve per iteration, warm-started from the previous active set), then
+// an Armijo backtracking line search on the true objective (its decrease evaluated without
+// cancellation). It stops when the projected-gradient KKT residual of the TRUE objective,
+// max_k |P(v - g) - v|_k, is below the tolerance.
 //
 // Model/data split (Pinocchio/OSQP style): SpeedProblem is the data, SpeedOptimizerSettings the
 // settings, SpeedOptimizer owns the workspace sized once at construction. Solve() with the active-set
-// solver allocates nothing, never throws and never locks (real-time safe); the NLopt reference solver
-// (kNlopt*) allocates inside NLopt and is meant for tests and benchmarks.
+// solver allocates nothing, never throws and never locks (real-time safe); the NLopt reference solvers
+// (kNlopt*, nlopt_speed_solver.h) allocate inside NLopt and are meant for tests and benchmarks.
 //
 // Guarantee: whatever the status, the returned v satisfies v_min <= v <= v_max. Exception: kInvalidInput
 // with an invalid problem leaves v untouched (the bounds themselves may be invalid); with a valid problem
@@ -153,53 +154,6 @@ double ProjectedGradientResidual(const SpeedProblem& problem, const Eigen::Ref<c
 /// The closed-form unconstrained inverse f^-1(dh) = exp((ln dh - b)/a) clamped into the bounds (dh <= 0
 /// maps to v_max); the default initial guess. Allocation-free.
 void DefaultInitialSpeeds(const SpeedProblem& problem, Eigen::Ref<Eigen::VectorXd> v);
-
-/// Box-constrained convex QP with a symmetric tridiagonal Hessian:
-///   min_p  g^T p + 1/2 p^T H p,  lower <= p <= upper,   H = tridiag(off, diag, off)
-/// solved by a primal-dual active-set method (Hintermueller-Ito-Kunisch): each iteration fixes the
-/// guessed active bounds, solves the free part with one O(n) Thomas sweep, and moves every bound whose
-/// multiplier or feasibility is violated, several at a time. Finite convergence for M-matrices (diag > 0,
-/// off <= 0, diagonally dominant), which is what SpeedOptimizer passes. From a poor guess a strongly
-/// coupled chain's active blocks shrink by one index per edge and iteration, so when the active-set
-/// method has not converged after a short budget, a primal-dual interior-point solve (at most 80 O(n)
-/// Thomas solves) supplies the active-set guess and the active-set method finishes exactly from there.
-/// Workspace sized at construction; Solve() allocates nothing.
-class TridiagonalBoxQp {
- public:
-  TridiagonalBoxQp() = default;
-  explicit TridiagonalBoxQp(int n);
-  int size() const { return static_cast<int>(cp_.size()); }
-
-  /// Result of Solve().
-  struct Result {
-    bool converged{false};  ///< active set stable and every pivot positive
-    bool positive_pivots{true};  ///< false: the free block of H is not positive definite
-    int iterations{0};     ///< active-set iterations
-    int bound_changes{0};
-    int interior_point_iterations{0};  ///< 0 unless the interior-point crossover ran
-  };
-
-  /// Solves the QP. `state` is the active set in (warm start) and out: -1 lower, 0 free, +1 upper.
-  /// `p` receives the solution, clamped into [lower, upper]. All vectors have size n; off has n-1 entries
-  /// (or any size when n == 1). Requires lower <= upper.
-  Result Solve(const Eigen::Ref<const Eigen::VectorXd>& diag, const Eigen::Ref<const Eigen::VectorXd>& off,
-               const Eigen::Ref<const Eigen::VectorXd>& g, const Eigen::Ref<const Eigen::VectorXd>& lower,
-               const Eigen::Ref<const Eigen::VectorXd>& upper, int max_iterations,
-               Eigen::Ref<Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1>> state, Eigen::Ref<Eigen::VectorXd> p);
-
- private:
-  static constexpr int kPdasFirstBudget = 12;
-  static constexpr int kInteriorPointMaxIterations = 80;
-  Result Pdas(const Eigen::Ref<const Eigen::VectorXd>& diag, const Eigen::Ref<const Eigen::VectorXd>& off,
-              const Eigen::Ref<const Eigen::VectorXd>& g, const Eigen::Ref<const Eigen::VectorXd>& lower,
-              const Eigen::Ref<const Eigen::VectorXd>& upper, int max_iterations,
-              Eigen::Ref<Eigen::Matrix<std::int8_t, Eigen::Dynamic, 1>> state, Eigen::Ref<Eigen::VectorXd> p);
-  bool InteriorPoint(const Eigen::Ref<const Eigen::VectorXd>& diag, const Eigen::Ref<const Eigen::VectorXd>& off,
-                     const Eigen::Ref<const Eigen::VectorXd>& g, const Eigen::Ref<const Eigen::VectorXd>& lower,
-                     const Eigen::Ref<const Eigen::VectorXd>& upper, int* iterations);
-  Eigen::VectorXd cp_, dp_;                      // Thomas sweep coefficients
-  Eigen::VectorXd sl_, su_, zl_, zu_, dd_, rhs_, dx_;  // interior-point iterate and step
-};
 
 /// The solver: settings + workspace sized for n segments at construction.
 class SpeedOptimizer {

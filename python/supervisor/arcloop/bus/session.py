@@ -1,60 +1,13 @@
-"""The Python side of the Zenoh backbone: a session from the cell config and key builders.
+"""The Python side of the Zenoh backbone: a session from the cell config, and JSON queries.
 
-The key names match the C++ ``arcloop::Keys`` (cpp/include/arcloop/bus.h); README
-"Zenoh keys" lists them with their payloads.
+Keys are built by ``arcloop.bus.keys.Keys`` (the C++ key builder).
 """
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from typing import Any
 
 from arcloop.config.cell import CellConfig, ZenohConfig
-
-
-@dataclass(frozen=True)
-class Keys:
-    """Key expressions under ``arcloop/<cell>``."""
-
-    cell: str
-
-    @property
-    def root(self) -> str:
-        return f"arcloop/{self.cell}"
-
-    def alive(self, who: str) -> str:
-        return f"{self.root}/alive/{who}"
-
-    @property
-    def daemon_status(self) -> str:
-        return f"{self.root}/daemon/status"
-
-    @property
-    def daemon_stats(self) -> str:
-        return f"{self.root}/daemon/stats"
-
-    @property
-    def robot_state(self) -> str:
-        return f"{self.root}/robot/state"
-
-    @property
-    def camera_frame(self) -> str:
-        return f"{self.root}/camera/frame"
-
-    @property
-    def flame_observation(self) -> str:
-        return f"{self.root}/flame/observation"
-
-    def layer_heights(self, layer: int | str) -> str:
-        return f"{self.root}/layer/{layer}/heights"
-
-    @property
-    def speed_plan(self) -> str:
-        return f"{self.root}/speed/plan"
-
-    @property
-    def build_status(self) -> str:
-        return f"{self.root}/build/status"
 
 
 def reconnect_policy(retry_max_ms: int) -> dict:

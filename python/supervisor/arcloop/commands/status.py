@@ -10,7 +10,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from arcloop.bus.session import Keys, get_json, open_session
+    from arcloop.bus.keys import Keys
+    from arcloop.bus.session import get_json, open_session
     from arcloop.config.cell import load_cell_config
 
     cfg = load_cell_config(args.config)

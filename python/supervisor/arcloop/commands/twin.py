@@ -37,7 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     d.add_argument("--time-scale", type=float, default=1.0, help="controller seconds per wall second (default 1)")
     d.add_argument("--jobs-dir", default=None, help="the controller's JOB directory (default: a temporary one)")
     c = sub.add_parser("calibrate", help="fit config/twin/plant.yaml to the real builds")
-    c.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: ../shared/data/rpi_bent_tube)")
+    c.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: fixtures/rpi_bent_tube, the real builds "
+                        "shipped with the repository)")
     c.add_argument("--out", default=None, help="plant parameters to write (default: config/twin/plant.yaml)")
     c.add_argument("--window", type=int, default=15, help="layers per windowed replay (default: 15)")
     c.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
@@ -143,24 +144,15 @@ def _run_dx200(args: argparse.Namespace) -> int:
     return 0
 
 
-def _default_data() -> Path:
-    from arcloop.util.paths import REPO
-
-    for p in (REPO.parent / "shared" / "data" / "rpi_bent_tube", REPO / "../shared/data/rpi_bent_tube"):
-        if p.is_dir():
-            return p.resolve()
-    return REPO / "python" / "supervisor" / "tests" / "fixtures" / "rpi_bent_tube"
-
-
 def _run_calibrate(args: argparse.Namespace) -> int:
     import yaml
 
     from arcloop.config import schema
-    from arcloop.util.paths import CONFIG_DIR
     from arcloop.twin.calibrate import calibrate
+    from arcloop.util.paths import CONFIG_DIR, REAL_RUNS_DIR
     from arcloop.twin.plant import write_atomic
 
-    data = Path(args.data) if args.data else _default_data()
+    data = Path(args.data) if args.data else REAL_RUNS_DIR
     if not data.is_dir():
         print(f"arcloop twin calibrate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)")
         return 2

@@ -11,7 +11,8 @@ import threading
 import time
 from typing import Any
 
-from arcloop.bus.session import Keys, get_json
+from arcloop.bus.keys import Keys
+from arcloop.bus.session import get_json
 
 log = logging.getLogger("arcloop.daemon_link")
 
@@ -31,9 +32,9 @@ class DaemonLink:
         self._heights: dict[int, dict] = {}
         self._cond = threading.Condition()
         self._threads: list[threading.Thread] = []
-        self._token_sub = session.liveliness().declare_subscriber(keys.alive("daemon"),
+        self._token_sub = session.liveliness().declare_subscriber(keys.daemon_alive,
                                                                   zenoh.handlers.FifoChannel(256), history=True)
-        self._heights_sub = session.declare_subscriber(f"{keys.root}/layer/*/heights", zenoh.handlers.FifoChannel(1024))
+        self._heights_sub = session.declare_subscriber(keys.layer_heights_all, zenoh.handlers.FifoChannel(1024))
         for target in (self._watch_token, self._watch_heights):
             t = threading.Thread(target=target, daemon=True)
             t.start()
@@ -90,7 +91,7 @@ class DaemonLink:
 
     def _query(self, key: str, payload: Any, what: str) -> dict:
         if not self.alive():
-            raise DaemonUnavailable(f"{what}: the daemon is not alive ({self.keys.alive('daemon')})")
+            raise DaemonUnavailable(f"{what}: the daemon is not alive ({self.keys.daemon_alive})")
         replies = get_json(self.session, key, payload=payload, timeout_s=self.timeout_s)
         if not replies:
             raise DaemonUnavailable(f"{what}: no answer on {key} within {self.timeout_s} s")
@@ -105,7 +106,7 @@ class DaemonLink:
 
     def begin_layer(self, layer: dict) -> dict:
         """Tells the daemon the layer about to run: its job, segment lines and geometry."""
-        return self._query(f"{self.keys.root}/daemon/layer", layer, f"layer {layer.get('layer')}")
+        return self._query(self.keys.daemon_layer, layer, f"layer {layer.get('layer')}")
 
     def heights(self, layer: int, timeout_s: float) -> dict | None:
         """The layer's heights: as published, else asked for (the daemon keeps recent layers)."""

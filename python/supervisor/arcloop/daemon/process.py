@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from arcloop.bus.session import Keys
+from arcloop.bus.keys import Keys
 from arcloop.util.paths import daemon_executable
 
 log = logging.getLogger("arcloop.daemon")
@@ -104,10 +104,10 @@ class DaemonProcess:
                 self._reader.join(2)
                 raise DaemonError(f"arcloopd exited with {self.proc.returncode} during start-up: "
                                   f"{self.stderr_text.strip()}")
-            if wait_for_token(self.session, self.keys.alive("daemon"), True, 0.25):
+            if wait_for_token(self.session, self.keys.daemon_alive, True, 0.25):
                 return self
         self.kill()
-        raise DaemonError(f"arcloopd did not declare {self.keys.alive('daemon')} within "
+        raise DaemonError(f"arcloopd did not declare {self.keys.daemon_alive} within "
                           f"{self.ready_timeout_s} s: {self.stderr_text.strip()}")
 
     def _read_stderr(self) -> None:

@@ -7,9 +7,8 @@
   timeout; a refusal (``NG: ...`` or ``ERROR: nnnn``) raises :class:`Dx200Refused` with the reply.
 - Jobs are validated with :mod:`arcloop.inform` before they leave: an invalid job raises
   :class:`JobRejected` and nothing is sent.
-- :func:`decode_state` / :func:`encode_state` and :class:`StateReceiver` for the UDP state stream.
-  The layout is defined in C++ (``cpp/include/arcloop/dx200_state.h``); this module's struct format
-  is tested byte for byte against ``arcloop.core.decode_dx200_state``.
+- :class:`StateReceiver` for the UDP state stream; the packet is :mod:`arcloop.dx200.state` (the C++
+  codec of ``cpp/include/arcloop/dx200/dx200_state.h``).
 """
 from __future__ import annotations
 
@@ -17,19 +16,15 @@ import ftplib
 import io
 import logging
 import socket
-import struct
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from arcloop.dx200 import constants as dx
+from arcloop.dx200 import state as dx_state
+from arcloop.dx200.state import Dx200State
 
 log = logging.getLogger("arcloop.dx200_client")
-
-_STATE_STRUCT = struct.Struct("<34i")
-assert _STATE_STRUCT.size == dx.STATE_BYTES
 
 
 class Dx200Error(RuntimeError):
@@ -54,86 +49,7 @@ class JobRejected(Dx200Error):
         self.messages = messages
 
 
-# ---- the UDP state packet ------------------------------------------------------------------------
-@dataclass
-class Dx200State:
-    """One state packet (DESIGN.md §5). Joints in pulses and in 0.0001 deg; clock in controller ticks."""
-    clock: int = 0
-    reserved1: int = 0
-    robot1_pulses: np.ndarray = field(default_factory=lambda: np.zeros(6, np.int32))
-    robot2_pulses: np.ndarray = field(default_factory=lambda: np.zeros(6, np.int32))
-    station_pulses: np.ndarray = field(default_factory=lambda: np.zeros(2, np.int32))
-    flags: int = 0
-    reserved17: int = 0
-    job_line: int = 0
-    job_step: int = 0
-    robot1_deg_e4: np.ndarray = field(default_factory=lambda: np.zeros(6, np.int32))
-    robot2_deg_e4: np.ndarray = field(default_factory=lambda: np.zeros(6, np.int32))
-    station_deg_e4: np.ndarray = field(default_factory=lambda: np.zeros(2, np.int32))
-
-    def has(self, flag: int) -> bool:
-        return bool(self.flags & flag)
-
-    @property
-    def running(self) -> bool:
-        return self.has(dx.FLAG_RUNNING)
-
-    @property
-    def servo_on(self) -> bool:
-        return self.has(dx.FLAG_SERVO_ON)
-
-    def flag_names(self) -> list[str]:
-        return [n for f, n in dx.FLAG_NAMES.items() if self.flags & f]
-
-    def robot1_rad(self) -> np.ndarray:
-        return np.radians(self.robot1_deg_e4.astype(float) / 1e4)
-
-    def robot2_rad(self) -> np.ndarray:
-        return np.radians(self.robot2_deg_e4.astype(float) / 1e4)
-
-    def station_rad(self) -> np.ndarray:
-        return np.radians(self.station_deg_e4.astype(float) / 1e4)
-
-
-def decode_state(data: bytes) -> Dx200State:
-    """One 136-byte datagram -> :class:`Dx200State` (ValueError on another size)."""
-    if len(data) != dx.STATE_BYTES:
-        raise ValueError(f"DX200 state packet must be {dx.STATE_BYTES} bytes, got {len(data)}")
-    w = np.array(_STATE_STRUCT.unpack(data), dtype=np.int32)
-    sl = lambda r: w[r[0]:r[1]].copy()  # noqa: E731
-    return Dx200State(clock=int(w[dx.STATE_CLOCK]), reserved1=int(w[1]),
-                      robot1_pulses=sl(dx.STATE_R1_PULSES), robot2_pulses=sl(dx.STATE_R2_PULSES),
-                      station_pulses=sl(dx.STATE_S1_PULSES), flags=int(w[dx.STATE_FLAGS]) & 0xFFFFFFFF,
-                      reserved17=int(w[17]), job_line=int(w[dx.STATE_JOB_LINE]), job_step=int(w[dx.STATE_JOB_STEP]),
-                      robot1_deg_e4=sl(dx.STATE_R1_DEG_E4), robot2_deg_e4=sl(dx.STATE_R2_DEG_E4),
-                      station_deg_e4=sl(dx.STATE_S1_DEG_E4))
-
-
-def encode_state(s: Dx200State) -> bytes:
-    """:class:`Dx200State` -> the 136-byte datagram."""
-    w = [0] * dx.STATE_WORDS
-    w[dx.STATE_CLOCK] = int(s.clock)
-    w[1] = int(s.reserved1)
-    for (a, b), v in ((dx.STATE_R1_PULSES, s.robot1_pulses), (dx.STATE_R2_PULSES, s.robot2_pulses),
-                      (dx.STATE_S1_PULSES, s.station_pulses), (dx.STATE_R1_DEG_E4, s.robot1_deg_e4),
-                      (dx.STATE_R2_DEG_E4, s.robot2_deg_e4), (dx.STATE_S1_DEG_E4, s.station_deg_e4)):
-        vals = [int(x) for x in np.asarray(v).reshape(-1)]
-        if len(vals) != b - a:
-            raise ValueError(f"expected {b - a} values for words {a}..{b - 1}, got {len(vals)}")
-        w[a:b] = vals
-    flags = int(s.flags) & 0xFFFFFFFF
-    w[dx.STATE_FLAGS] = flags - (1 << 32) if flags >= (1 << 31) else flags
-    w[17] = int(s.reserved17)
-    w[dx.STATE_JOB_LINE] = int(s.job_line)
-    w[dx.STATE_JOB_STEP] = int(s.job_step)
-    return _STATE_STRUCT.pack(*w)
-
-
-def deg_e4(q_rad: np.ndarray) -> np.ndarray:
-    """rad -> the packet's 0.0001 deg integers."""
-    return np.rint(np.degrees(np.asarray(q_rad, float)) * 1e4).astype(np.int32)
-
-
+# ---- the UDP state stream -----------------------------------------------------------------------
 class StateReceiver:
     """Receives the UDP state stream on ``host:port`` (port 0: a free one, see :attr:`port`)."""
 
@@ -158,7 +74,7 @@ class StateReceiver:
             except (socket.timeout, BlockingIOError):
                 return None
             try:
-                return decode_state(data)
+                return dx_state.decode(data)
             except ValueError:
                 self.bad_packets += 1
                 if deadline is not None and time.monotonic() >= deadline:

@@ -1,10 +1,11 @@
 """DX200 controller constants: the one place for pulses per degree, limits tables and protocol facts.
 
 Everything that is a property of the controller or of the machines as the controller sees them lives
-here (DESIGN.md §4 and §5): pulses per degree per axis, the fallback joint-limit table (used only when
-no URDF is found; see :mod:`arcloop.joint_limits`), the job-file rules (name length, lines per job,
-speed resolution) and the UDP state-packet layout. The C++ side mirrors the packet layout in
-``cpp/include/arcloop/dx200_state.h``; ``tests/test_dx200_client.py`` checks both agree byte for byte.
+here (DESIGN.md §4 and §5): pulses per degree per axis (their table is the C++ kinematics', bound as
+``core.default_pulses_per_degree``), the fallback joint-limit table (used only when no URDF is found;
+see :mod:`arcloop.dx200.joint_limits`), the job-file rules (name length, lines per job, speed
+resolution), the state stream's port and rate (its packet: :mod:`arcloop.dx200.state`) and the
+remote command protocol.
 
 Units: pulses per degree; rad; rad/s; mm/s.
 """
@@ -15,16 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from arcloop import core
+
 # ---- machines as the controller's control groups -------------------------------------------------
 #: control group -> machine name (the URDF / limits-table key)
 GROUP_MACHINE = {"RB1": "MA2010", "RB2": "MA1440", "ST1": "D500B"}
 
-#: pulses per degree of each axis (DESIGN.md §4)
+#: pulses per degree of each axis (DESIGN.md §4), owned by the C++ kinematics (DefaultPulsesPerDegree)
 PULSES_PER_DEG: dict[str, tuple[float, ...]] = {
-    "MA2010": (1341.380, 1907.674, 1592.889, 1022.862, 980.239, 454.754),
-    "MA1440": (1435.350, 1300.317, 1422.222, 969.956, 980.239, 454.754),
-    "D500B": (1994.297, 1376.711),
-}
+    m: tuple(float(x) for x in core.default_pulses_per_degree(m.lower())) for m in GROUP_MACHINE.values()}
 
 
 @dataclass(frozen=True)
@@ -77,37 +77,7 @@ def pulses_to_rad(pulses: np.ndarray, machine: str) -> np.ndarray:
 
 # ---- the UDP state stream (MotoPlus app, DESIGN.md §5) -------------------------------------------
 STATE_PORT = 11000
-STATE_WORDS = 34                 #: little-endian int32 words per packet
-STATE_BYTES = 4 * STATE_WORDS    #: 136
 STATE_RATE_HZ = 250.0            #: packets per second (of controller time)
-#: word offsets (start, stop) of each field
-STATE_CLOCK = 0                  #: controller clock (ms in the emulator)
-STATE_R1_PULSES = (2, 8)
-STATE_R2_PULSES = (8, 14)
-STATE_S1_PULSES = (14, 16)
-STATE_FLAGS = 16
-STATE_JOB_LINE = 18
-STATE_JOB_STEP = 19
-STATE_R1_DEG_E4 = (20, 26)       #: 0.0001 deg
-STATE_R2_DEG_E4 = (26, 32)
-STATE_S1_DEG_E4 = (32, 34)
-#: status flags of word 16
-FLAG_STEP = 0x01
-FLAG_1_CYCLE = 0x02
-FLAG_AUTO = 0x04
-FLAG_RUNNING = 0x08
-FLAG_HOLD = 0x10
-FLAG_SAFETY_SPEED = 0x20
-FLAG_TEACH = 0x40
-FLAG_PLAY = 0x80
-FLAG_COMMAND_REMOTE = 0x100
-FLAG_ALARM = 0x200
-FLAG_ERROR = 0x400
-FLAG_SERVO_ON = 0x800
-FLAG_NAMES = {FLAG_STEP: "STEP", FLAG_1_CYCLE: "1_CYCLE", FLAG_AUTO: "AUTO", FLAG_RUNNING: "RUNNING",
-              FLAG_HOLD: "HOLD", FLAG_SAFETY_SPEED: "SAFETY_SPEED", FLAG_TEACH: "TEACH", FLAG_PLAY: "PLAY",
-              FLAG_COMMAND_REMOTE: "COMMAND_REMOTE", FLAG_ALARM: "ALARM", FLAG_ERROR: "ERROR",
-              FLAG_SERVO_ON: "SERVO_ON"}
 
 # ---- the remote command server (Ethernet server, TCP port 80) ------------------------------------
 COMMAND_PORT = 80

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from arcloop.bus.session import Keys
+from arcloop.bus.keys import Keys
 from arcloop.config import schema
 from arcloop.config.process import ProcessConfig, load_process
 from arcloop.daemon.link import DaemonLink
@@ -123,14 +123,14 @@ class Build:
 
         keys = Keys(cell.config.cell)
         # The supervisor is visible on the cell: a liveliness token and build/status per layer.
-        decls: list[Any] = [cell.session.liveliness().declare_token(keys.alive("supervisor"))]
+        decls: list[Any] = [cell.session.liveliness().declare_token(keys.supervisor_alive)]
         status_pub = cell.session.declare_publisher(keys.build_status)
         decls.append(status_pub)
         daemon = DaemonLink(cell.session, keys)
         t_start = time.monotonic()
         try:
             if not daemon.wait_alive(20.0):
-                raise Paused(f"no daemon on {keys.alive('daemon')}: start arcloopd for cell {cell.config.cell}")
+                raise Paused(f"no daemon on {keys.daemon_alive}: start arcloopd for cell {cell.config.cell}")
             model = core.CellModel.from_urdf_file(str(repo_path(cell.config.urdf)))
             layers = PlanLayers(p.plan, p.store, core, model, p.store.planned_layers())
             bar = ProgressBar(layers.layers)
@@ -214,14 +214,15 @@ class Build:
 
 
 def calibrate_height_offset(store: BuildStore, plan: Plan, i: int) -> None:
-    """The height offset, once, on the base layer: median(measured - planned) of its segments."""
-    h = store.heights(i)["height_mm"]
-    good = np.isfinite(h)
-    if good.sum() < 3:
+    """The height offset, once, on the base layer (arcloop.core.calibrate_height_offset: the median of
+    measured - planned over its measured segments, at least 3)."""
+    from arcloop import core
+
+    cal = core.calibrate_height_offset(store.heights(i)["height_mm"], np.asarray(plan.h_d[i], float))
+    if not cal.ok:
         store.event("calibration", "base layer: too few heights to calibrate the height offset; using 0", layer=i)
         return
-    offset = float(np.median(h[good] - np.asarray(plan.h_d[i])[good]))
-    store.set_meta("height_offset_mm", offset)
-    store.shift_heights(i, -offset)  # the base layer's own heights, calibrated too
-    store.event("calibration", f"height offset {offset:.3f} mm from the base layer", layer=i,
-                data={"offset_mm": offset, "segments": int(good.sum())})
+    store.set_meta("height_offset_mm", cal.offset_mm)
+    store.shift_heights(i, -cal.offset_mm)  # the base layer's own heights, calibrated too
+    store.event("calibration", f"height offset {cal.offset_mm:.3f} mm from the base layer", layer=i,
+                data={"offset_mm": cal.offset_mm, "segments": cal.segments})

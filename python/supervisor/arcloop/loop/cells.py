@@ -18,7 +18,8 @@ from typing import Any, Protocol
 
 import yaml
 
-from arcloop.bus.session import Keys, open_session
+from arcloop.bus.keys import Keys
+from arcloop.bus.session import open_session
 from arcloop.config import schema
 from arcloop.config.cell import CellConfig, load_cell_config
 from arcloop.daemon.process import DaemonProcess, die_with_parent
@@ -72,10 +73,10 @@ class TwinLink:
                      f"is the daemon (the cell's Zenoh router) gone?")
 
     def part_state(self) -> bytes:
-        return self._get(f"{self.keys.root}/twin/state")
+        return self._get(self.keys.twin_state)
 
     def status(self) -> dict:
-        return json.loads(self._get(f"{self.keys.root}/twin/status"))
+        return json.loads(self._get(self.keys.twin_status))
 
     def standoff_flag(self, layer: int) -> str | None:
         st = self.status()

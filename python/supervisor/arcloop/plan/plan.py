@@ -118,21 +118,18 @@ class Plan:
                 "v_mm_s": speeds[segs], "reachable": self.reachable[layer, pts]}
 
     def flatten_height(self, p_P: np.ndarray) -> np.ndarray:
-        """Flattened height (mm above the table) of points in the part frame, shape (..., 3).
+        """Flattened height (mm above the table) of points in the part frame, shape (..., 3) -> (...).
 
-        Inverse of the layer construction: a point at distance r from the axis and angle phi above
-        the base plane has height base + r * phi * sin(theta) / theta, which is h_d[i, k] for the
-        nominal point of layer i, segment k. Points of the base layer (below its top) keep their z.
+        The daemon's convention, ``arcloop.core.polar_flattened_height`` (PolarFlattening in
+        cpp/include/arcloop/height/height_estimator.h): the inverse of the layer construction, so the
+        nominal point of layer i, segment k has height h_d[i, k]; points below the axis plane keep their z.
         """
+        from arcloop import core
+
         p = np.asarray(p_P, float)
-        d = p - self.axis_point_P
-        x = d[..., 0]
-        z = d[..., 2]
-        r = np.hypot(x, z)
-        phi = np.arctan2(z, x)
-        th = self.layer_angle_rad
-        h = self.base_thickness_mm + r * phi * (math.sin(th) / th)
-        return np.where(z < 0, p[..., 2], h)
+        h = core.polar_flattened_height(p.reshape(-1, 3), self.axis_point_P, self.axis_dir_P, self.layer_angle_rad,
+                                        self.base_thickness_mm)
+        return h.reshape(p.shape[:-1])
 
     def problems(self, limit: int | None = None) -> list[str]:
         """Human-readable list of unreachable / out-of-limit / too-fast points, by layer and segment."""

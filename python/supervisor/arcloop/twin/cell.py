@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from arcloop.bus.session import Keys
+from arcloop.bus.keys import Keys
 from arcloop.config.cell import CellConfig
 from arcloop.util.paths import repo_path
 from arcloop.twin.dx200.emulator import ArcEvent, Dx200Emulator
@@ -314,10 +314,10 @@ class TwinCell:
                 query.reply_err(str(e))
 
         self._decls.append(self.session.declare_queryable(
-            f"{self.keys.root}/twin/state", lambda q: answer(q, self.state_bytes)))
+            self.keys.twin_state, lambda q: answer(q, self.state_bytes)))
         self._decls.append(self.session.declare_queryable(
-            f"{self.keys.root}/twin/status", lambda q: answer(q, lambda: json.dumps(self.status()))))
-        self._decls.append(self.session.liveliness().declare_token(self.keys.alive("twin")))
+            self.keys.twin_status, lambda q: answer(q, lambda: json.dumps(self.status()))))
+        self._decls.append(self.session.liveliness().declare_token(self.keys.twin_alive))
         self._thread = threading.Thread(target=self._camera_loop, name="twin-camera", daemon=True)
         self._thread.start()
         self.emu.gate = self._gate

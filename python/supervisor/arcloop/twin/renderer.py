@@ -261,7 +261,7 @@ class FramePublisher:
     def __init__(self, session, cell: str, block: bool = False) -> None:
         import zenoh
 
-        from arcloop.bus.session import Keys
+        from arcloop.bus.keys import Keys
 
         self.key = Keys(cell).camera_frame
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
