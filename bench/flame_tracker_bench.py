@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO / "python" / "supervisor"))
 
 
 def lab_method(cv2, frame: np.ndarray, floor: float):
-    """DESIGN.md section 3, as the lab ran it."""
+    """docs/process.md, camera, as the lab ran it."""
     thr = max(floor, 0.8 * float(frame.max()))
     mask = (frame > thr).astype(np.uint8)
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=4)

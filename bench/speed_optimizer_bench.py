@@ -1,6 +1,6 @@
 """Speed-profile optimizer benchmark: arcloop's active-set SQP next to its baselines, in one run.
 
-For n = 48, 500, 5000 segments of bent-tube-like layers (DESIGN.md §1-2: nominal increments between
+For n = 48, 500, 5000 segments of bent-tube-like layers (docs/process.md, control law: nominal increments between
 dh_min = 1.486 and dh_max = 1.859 mm around the tube, minus a random height error of the previous
 layer; hot model a=-0.37, b=1.215 and cold model a=-0.4619, b=1.647 alternating; bounds 3..17 mm/s;
 beta = 0.11; initial guess = the nominal speeds, as the lab did) it prints median solve times of

@@ -20,7 +20,7 @@ urdf: urdf/cell.urdf
 camera:                        # FLIR A320 on the MA1440 flange (docs/flame.md)
   width: 320                   # sensor pixels, native orientation
   height: 240
-  # The lab's OpenCV calibration (DESIGN.md section 3). The lab's live service used
+  # The lab's OpenCV calibration (docs/process.md, camera). The lab's live service used
   # fx 724.708, fy 722.781, cx 177.986, cy 137.794 without undistortion.
   fx: 749.40
   fy: 751.47

@@ -1,4 +1,4 @@
-# The demonstration part (DESIGN.md section 2): a 45 degree bent tube, tube diameter 50 mm,
+# The demonstration part (docs/process.md, demonstration part): a 45 degree bent tube, tube diameter 50 mm,
 # 50 points on the circle, flat 4 mm base layer, direction alternating every layer. The
 # envelope is pinned to the lab's 1.486 / 1.859 mm (hot model 5..9.15 mm/s, cold 9.2..15 mm/s),
 # which gives theta = 0.42743 deg, POR = 224.189 mm and 106 angled layers to 45 deg.

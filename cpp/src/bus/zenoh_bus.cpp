@@ -1,4 +1,4 @@
-// Zenoh through the embedded CPython (DESIGN.md §7). Rules kept here:
+// Zenoh through the embedded CPython (docs/protocol.md). Rules kept here:
 //  - the GIL is held only around calls into zenoh; C++ callbacks run without it;
 //  - receivers use channel handlers: a worker thread blocks in handler.recv(), which
 //    releases the GIL while waiting and raises once the entity is undeclared;

@@ -31,7 +31,7 @@ namespace {
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-// The DX200 encoder scale of DESIGN.md section 4 (pulses per degree), the one place it lives.
+// The DX200 encoder scale of docs/process.md, kinematics (pulses per degree), the one place it lives.
 const double kPulsesMA2010[6] = {1341.380, 1907.674, 1592.889, 1022.862, 980.239, 454.754};
 const double kPulsesMA1440[6] = {1435.350, 1300.317, 1422.222, 969.956, 980.239, 454.754};
 const double kPulsesD500B[2] = {1994.297, 1376.711};

@@ -196,7 +196,7 @@ ARCLOOP_PYBIND(speed_optimizer) {
         py::arg("alpha") = 0.0, py::arg("v_prev") = py::none(), py::arg("weights") = py::none(),
         py::arg("solver") = "active_set", py::arg("kkt_tolerance") = defaults.kkt_tolerance,
         py::arg("max_iterations") = defaults.max_iterations,
-        R"doc(Speed profile of one layer (DESIGN.md §1):
+        R"doc(Speed profile of one layer (docs/process.md, control law):
 
   minimise ||W^(1/2)(dh_target - exp(b) v^a)||^2 + beta ||D v||^2 + alpha ||v - v_prev||^2
   subject to v_min <= v <= v_max

@@ -10,7 +10,7 @@
 namespace arcloop {
 namespace {
 
-// The lab's OpenCV calibration of the A320 (DESIGN.md §3).
+// The lab's OpenCV calibration of the A320 (docs/process.md, camera).
 CameraModel A320() {
   return CameraModel(CameraIntrinsics{749.40, 751.47, 159.93, 146.52},
                      CameraDistortion{-0.666, 21.50, 0.0124, 4.6e-5, -284.7}, 320, 240);

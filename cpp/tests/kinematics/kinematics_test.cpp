@@ -1,4 +1,4 @@
-// FK against poses computed by hand from DESIGN.md section 4's axes and link offsets (a
+// FK against poses computed by hand from docs/process.md, kinematics's axes and link offsets (a
 // product of axis rotations written out here, independent of urdfdom/KDL), IK round trips,
 // the positioner keeping a direction along gravity, pulses, limits and error cases.
 #include "arcloop/kinematics/kinematics.h"

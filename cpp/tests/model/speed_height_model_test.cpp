@@ -1,4 +1,4 @@
-// The process model against its closed form and DESIGN.md's numbers, and the robust fit on
+// The process model against its closed form and docs/process.md's numbers, and the robust fit on
 // the real cold calibration (fixtures/rpi_bent_tube/cold_calibration.csv).
 #include "arcloop/model/speed_height_model.h"
 
@@ -38,7 +38,7 @@ void ReadCalibration(Eigen::VectorXd* v, Eigen::VectorXd* dh) {
 
 TEST(SpeedHeightModel, MatchesTheDesignNumbers) {
   const SpeedHeightModel hot(-0.3700, 1.215), cold(-0.4619, 1.647);
-  // DESIGN.md section 2: dh_max = 1.859 (hot at 5 mm/s), dh_min = 1.486 (cold at 15 mm/s).
+  // docs/process.md, demonstration part: dh_max = 1.859 (hot at 5 mm/s), dh_min = 1.486 (cold at 15 mm/s).
   EXPECT_NEAR(hot.height(5.0), 1.859, 2e-3);  // a, b are given to 3-4 digits
   EXPECT_NEAR(cold.height(15.0), 1.486, 2e-3);
   // The issue: hot reaches the envelope at about 5..9.15 mm/s, cold at about 9.2..15 mm/s.

@@ -20,7 +20,7 @@ from conftest import FIXTURES
 # pyftpdlib (the emulator's FTP server) imports asyncore/asynchat, deprecated in 3.11
 pytestmark = pytest.mark.filterwarnings("ignore:The (asyncore|asynchat) module is deprecated:DeprecationWarning")
 FIX = FIXTURES / "inform"
-#: the packet's words by field, as DESIGN.md section 5 lays them out (the test's own reference)
+#: the packet's words by field, as docs/dx200.md lays them out (the test's own reference)
 WORDS = {"robot1_pulses": (2, 8), "robot2_pulses": (8, 14), "station_pulses": (14, 16),
          "robot1_deg_e4": (20, 26), "robot2_deg_e4": (26, 32), "station_deg_e4": (32, 34)}
 

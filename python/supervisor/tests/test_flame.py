@@ -4,20 +4,19 @@ from __future__ import annotations
 
 import csv
 import math
-from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
-cv2 = pytest.importorskip("cv2")
 from arcloop import core
-
 from conftest import FIXTURES
+
 FRAMES = FIXTURES / "ir_frames" / "aluminium"
 
 
 def lab_method(frame: np.ndarray, floor: float) -> tuple[float, float] | None:
-    """DESIGN.md section 3, as the lab ran it (NumPy + OpenCV-Python)."""
+    """docs/process.md, camera, as the lab ran it (NumPy + OpenCV-Python)."""
     thr = max(floor, 0.8 * float(frame.max()))
     mask = (frame > thr).astype(np.uint8)
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=4)

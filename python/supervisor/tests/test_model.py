@@ -60,7 +60,7 @@ def test_robust_fit_on_the_real_cold_calibration_matches_scipy_on_the_inliers():
     assert fit.a_stderr == pytest.approx(ref.stderr, rel=1e-10)
     assert fit.b_stderr == pytest.approx(ref.intercept_stderr, rel=1e-10)
     assert fit.r2 == pytest.approx(ref.rvalue ** 2, rel=1e-10)
-    # The lab's hand-picked fit (DESIGN.md section 1) lies within one standard error.
+    # The lab's hand-picked fit (docs/process.md, control law) lies within one standard error.
     assert abs(fit.a - -0.4619) < fit.a_stderr
     assert abs(fit.b - 1.647) < fit.b_stderr
     # Plain least squares is dragged off by the failed bead.

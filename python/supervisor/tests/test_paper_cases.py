@@ -1,5 +1,5 @@
 """The published study's four cases against the calibrated twin: the character of the real runs
-and their figures (DESIGN.md section 6: OH final 10.55 mm, CC 1.18 mm, CH 0.57 mm).
+and their figures (docs/process.md, real data: OH final 10.55 mm, CC 1.18 mm, CH 0.57 mm).
 
 The in-process loop (``--in-process``) is checked on the full tube; the real loop (the default:
 ``arcloop build --cell twin`` per case, daemon + twin cell + supervisor) on a shortened part,
@@ -88,7 +88,7 @@ def test_four_cases_have_the_real_runs_character(full):
 
 
 def test_real_figures(full):
-    """Final-layer RMS error against the real runs' figures (DESIGN.md section 6)."""
+    """Final-layer RMS error against the real runs' figures (docs/process.md, real data)."""
     assert full["OH"].rmse_mm[-1] == pytest.approx(REAL["OH"], rel=0.25)
     assert full["CC"].rmse_mm[-1] == pytest.approx(REAL["CC"], abs=0.5)
     assert full["CH"].rmse_mm[-1] == pytest.approx(REAL["CH"], abs=0.5)

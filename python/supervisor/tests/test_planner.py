@@ -49,7 +49,7 @@ SMALL = {"name": "small", "path": {"kind": "circle", "diameter_mm": 50.0, "segme
 
 
 def test_demo_part_closed_form_values(plan45, hot):
-    # DESIGN.md section 2: theta = asin((1.859 - 1.486) / 50), POR = 1.859 / tan(theta) - 25.
+    # docs/process.md, demonstration part: theta = asin((1.859 - 1.486) / 50), POR = 1.859 / tan(theta) - 25.
     theta = math.asin((1.859 - 1.486) / 50.0)
     assert math.degrees(plan45.layer_angle_rad) == pytest.approx(0.42743, abs=5e-6)
     assert plan45.point_of_rotation_mm == pytest.approx(224.189, abs=5e-4)

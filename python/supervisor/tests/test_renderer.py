@@ -14,7 +14,7 @@ from arcloop.twin.renderer import (A320_CX, A320_CY, A320_FX, A320_FY, FramePubl
 
 
 def lab_tracker(img: np.ndarray) -> tuple[float, float] | None:
-    """Independent reference: the lab's rule (DESIGN.md section 3) with SciPy's labelling."""
+    """Independent reference: the lab's rule (docs/process.md, camera) with SciPy's labelling."""
     thr = max(10000.0, 0.8 * float(img.max()))
     lab, n = ndimage.label(img > thr)          # default structure: 4-connected
     best, best_mean = None, -1.0
@@ -61,7 +61,7 @@ def test_tracker_centroid_lands_on_the_projected_arc():
         c = lab_tracker(f.pixels.astype(float))
         assert c is not None
         uv = proj(s.p_C_arc[None, :])[0]
-        # independent projection check: pinhole with the A320 intrinsics of DESIGN.md section 3
+        # independent projection check: pinhole with the A320 intrinsics of docs/process.md, camera
         assert uv[0] == pytest.approx(A320_FX * s.p_C_arc[0] / s.p_C_arc[2] + A320_CX)
         assert uv[1] == pytest.approx(A320_FY * s.p_C_arc[1] / s.p_C_arc[2] + A320_CY)
         errs.append(np.hypot(c[0] - uv[0], c[1] - uv[1]))
@@ -93,9 +93,7 @@ def _look_at_torch(view, core, p_T: np.ndarray, distance: float = 500.0, down_de
 def test_frames_from_joint_states_track_where_the_kinematics_put_the_arc():
     """Joint states -> kinematics -> camera model -> rendered frame -> the project's FlameTracker:
     the centroid lands on the projection of the torch TCP (the daemon's geometry)."""
-    core = pytest.importorskip("arcloop.core")
-    if not all(hasattr(core, n) for n in ("FlameTracker", "CameraModel", "CellModel")):
-        pytest.skip("arcloop.core without the flame/kinematics bindings")
+    from arcloop import core
     from arcloop.config.cell import CameraConfig
     from arcloop.util.paths import REPO
     from arcloop.twin.renderer import CellCameraView, camera_model_from_cell, camera_model_projector
@@ -195,7 +193,6 @@ def test_frame_message_rejects_malformed():
 
 
 def test_frames_published_over_zenoh_on_loopback():
-    zenoh = pytest.importorskip("zenoh")
     from arcloop.bus.keys import Keys
     from arcloop.bus.session import open_session
     from arcloop.config.cell import ZenohConfig

@@ -1,5 +1,5 @@
 #pragma once
-// Bus on Zenoh through the embedded CPython and the eclipse-zenoh package (DESIGN.md §7).
+// Bus on Zenoh through the embedded CPython and the eclipse-zenoh package (docs/protocol.md).
 // Needs a live EmbeddedPython for its whole life. It holds the GIL only to call Zenoh;
 // receive threads block in channel handlers (which release the GIL) and run the C++
 // callbacks with the GIL released; Close() undeclares and drops every Python object.

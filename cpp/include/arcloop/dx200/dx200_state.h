@@ -1,9 +1,9 @@
 #pragma once
 // The DX200 state stream packet (MotoPlus app, UDP port 11000): the one definition of its layout.
-// 34 little-endian int32 words = 136 bytes (DESIGN.md §5). The Python side (arcloop.dx200_client)
+// 34 little-endian int32 words = 136 bytes (docs/dx200.md). The Python side (arcloop.dx200.state)
 // is tested byte for byte against this code through arcloop.core.decode_dx200_state.
 //
-// Units: joints in controller pulses (see arcloop/dx200_constants.py for pulses per degree) and in
+// Units: joints in controller pulses (pulses per degree: DefaultPulsesPerDegree, kinematics.h) and in
 // 0.0001 deg; clock in controller ticks (ms in the emulator); job line as the controller counts it
 // (NOP = line 0).
 #include <Eigen/Core>

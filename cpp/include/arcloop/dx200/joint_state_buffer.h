@@ -3,7 +3,7 @@
 // paired with the joints interpolated to the frame's timestamp.
 //
 // Layout of CellJoints (rad): [0..5] MA2010 joints 1-6, [6..11] MA1440 joints 1-6,
-// [12..13] D500B tilt, turntable (the order of the DX200 state stream, DESIGN.md §5).
+// [12..13] D500B tilt, turntable (the order of the DX200 state stream, docs/dx200.md).
 // Time: seconds on one host clock shared by the state stream and the camera (the daemon stamps
 // both on arrival, or maps the controller clock onto it).
 //

@@ -1,6 +1,6 @@
 #pragma once
 // FlameTracker: finds the welding arc ("flame") in one IR frame and returns its pixel
-// centroid. The lab's method (DESIGN.md §3) is the default: threshold at
+// centroid. The lab's method (docs/process.md, camera) is the default: threshold at
 // max(floor, ratio * max(frame)), 4-connected components, keep components with area > 4 px,
 // choose the one with the highest mean intensity, take its centroid.
 //

@@ -7,7 +7,7 @@
 // transform held by the CameraModel), S positioner table TCP, P part frame (X_WP = X_WS * X_SP),
 // M the flame point, R a point on the layer's rotation axis. Units: mm, rad, s.
 //
-// Method (DESIGN.md §3): the pixel is undistorted into a unit ray in C and carried into W; the
+// Method (docs/process.md, camera): the pixel is undistorted into a unit ray in C and carried into W; the
 // flame point M is the point on the torch axis (through p_WTo along z_T) closest to that ray,
 // and the distance between ray and axis there is the observation's quality. M goes into the
 // part frame, is "flattened" by rotating it by -angle about the layer's rotation axis (through
@@ -33,7 +33,7 @@ struct LayerFlattening {
 };
 
 /// How a flame point M in the part frame P becomes a flattened height (mm above the table) for an
-/// angled-layer part: the planner's convention (arcloop.planner.Plan.flatten_height, tested to agree).
+/// angled-layer part: the planner's convention (arcloop.plan.plan.Plan.flatten_height calls it).
 /// LayerFlattening's rigid rotation gives the deviation from the layer's own plane instead, since
 /// every layer plane of such a part passes through the rotation axis; the daemon uses this one. With d = p - axis point, r and phi
 /// the polar radius and angle of d about the axis (phi from the part's x direction towards z),

@@ -5,7 +5,7 @@
 // with urdfdom into KDL chains (the KDL tree is built here; no kdl_parser).
 //
 // Frames (Drake-style names):
-//   W  world = the MA2010 base frame (DESIGN.md section 4 places every machine in it)
+//   W  world = the MA2010 base frame (docs/process.md, kinematics places every machine in it)
 //   B  a machine's base frame (link `<prefix>_base_link`)
 //   F  a machine's flange (ToolFrame::kFlange): the robot flange (Yaskawa convention: z out of the
 //      flange, x down at the zero pose); for the D500B the turntable joint frame
@@ -54,7 +54,7 @@ struct JointLimits {
 class CellModel {
  public:
   struct Options {
-    /// Pulses per degree per joint, by machine; empty = the DX200 table of DESIGN.md
+    /// Pulses per degree per joint, by machine; empty = the DX200 table of docs/process.md
     /// section 4 (DefaultPulsesPerDegree).
     std::array<Eigen::VectorXd, 3> pulses_per_degree;
   };
@@ -96,7 +96,7 @@ class CellModel {
   std::shared_ptr<const Impl> impl_;
 };
 
-/// The DX200 pulses-per-degree table of DESIGN.md section 4 (MA2010, MA1440, D500B).
+/// The DX200 pulses-per-degree table of docs/process.md, kinematics (MA2010, MA1440, D500B).
 Eigen::VectorXd DefaultPulsesPerDegree(Machine m);
 
 /// Pose of the machine's `frame` in the world, X_W<frame>(q), positions in mm.
@@ -166,7 +166,7 @@ IkResult PositionerIk(const CellModel& model, const Eigen::Vector3d& n_S, const 
 /// its optical axis z_C pitched `depression_rad` below the horizontal, seen from the horizontal
 /// direction `azimuth_rad` (angle about +z_W of the line from the target to the camera); the image
 /// x axis is horizontal (y_C points down-ish). For placing the MA1440 camera ("~500 mm from the
-/// torch, looking 15 deg down", DESIGN.md section 3) with InverseKinematics(..., kMA1440, ...).
+/// torch, looking 15 deg down", docs/process.md, camera) with InverseKinematics(..., kMA1440, ...).
 Eigen::Isometry3d CameraViewPose(const Eigen::Vector3d& p_W_target, double distance_mm, double depression_rad,
                                  double azimuth_rad);
 

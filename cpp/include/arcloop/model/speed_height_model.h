@@ -1,5 +1,5 @@
 #pragma once
-// The process model at a fixed wire feed rate (DESIGN.md section 1): bead height
+// The process model at a fixed wire feed rate (docs/process.md, control law): bead height
 // dh = exp(b) * v^a, i.e. ln dh = a ln v + b with a < 0, so the inverse speed(dh) is unique.
 //
 // Units: torch speed v in mm/s, bead height (layer increment) dh in mm; a is dimensionless,

@@ -1,5 +1,5 @@
 #pragma once
-// Speed-profile optimizer: the per-layer correction problem of DESIGN.md §1, solved exactly.
+// Speed-profile optimizer: the per-layer correction problem of docs/process.md, control law, solved exactly.
 //
 //   minimise   F(v) = sum_k w_k (dh_k - f(v_k))^2 + beta * sum_k (v_{k+1} - v_k)^2
 //                     + alpha * sum_k (v_k - vp_k)^2

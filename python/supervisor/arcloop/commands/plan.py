@@ -1,6 +1,6 @@
 """``arcloop plan PART.yaml --process PROC.yaml --out DIR``: plan every layer of a part.
 
-Writes DIR/plan.npz (the full plan, ``arcloop.planner.Plan.load``), DIR/plan.csv (one row per layer
+Writes DIR/plan.npz (the full plan, ``arcloop.plan.plan.Plan.load``), DIR/plan.csv (one row per layer
 and path point) and DIR/summary.json; ``--plot`` adds DIR/heights.png.
 """
 from __future__ import annotations

@@ -50,7 +50,7 @@ class ControllerConfig:
     timeout_s: float = field(5.0, doc="Timeout of one controller request (s).", min=0.01)
 
 
-# The lab's OpenCV calibration of the FLIR A320 (DESIGN.md section 3), and the hand-eye of the
+# The lab's OpenCV calibration of the FLIR A320 (docs/process.md, camera), and the hand-eye of the
 # camera on the MA1440 flange (same as the URDF's camera link, urdf/cell.urdf).
 _A320_DISTORTION = [-0.666, 21.50, 0.0124, 4.6e-5, -284.7]
 _HAND_EYE_R = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]

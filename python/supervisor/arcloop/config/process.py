@@ -1,6 +1,6 @@
 """Process models in YAML (``config/process/*.yaml``): the speed -> bead height model at one feed rate.
 
-A file names the wire and feed rate, the model ``ln dh = a ln v + b`` (DESIGN.md section 1),
+A file names the wire and feed rate, the model ``ln dh = a ln v + b`` (docs/process.md, control law),
 the torch speed bounds the optimiser and planner may use, and where the numbers come from.
 ``arcloop fit CSV --out PROC.yaml`` writes one from calibration pairs.
 """

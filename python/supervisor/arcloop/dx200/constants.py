@@ -1,7 +1,7 @@
 """DX200 controller constants: the one place for pulses per degree, limits tables and protocol facts.
 
 Everything that is a property of the controller or of the machines as the controller sees them lives
-here (DESIGN.md §4 and §5): pulses per degree per axis (their table is the C++ kinematics', bound as
+here (docs/process.md, kinematics; docs/dx200.md): pulses per degree per axis (their table is the C++ kinematics', bound as
 ``core.default_pulses_per_degree``), the fallback joint-limit table (used only when no URDF is found;
 see :mod:`arcloop.dx200.joint_limits`), the job-file rules (name length, lines per job, speed
 resolution), the state stream's port and rate (its packet: :mod:`arcloop.dx200.state`) and the
@@ -22,7 +22,7 @@ from arcloop import core
 #: control group -> machine name (the URDF / limits-table key)
 GROUP_MACHINE = {"RB1": "MA2010", "RB2": "MA1440", "ST1": "D500B"}
 
-#: pulses per degree of each axis (DESIGN.md §4), owned by the C++ kinematics (DefaultPulsesPerDegree)
+#: pulses per degree of each axis (docs/process.md, kinematics), owned by the C++ kinematics (DefaultPulsesPerDegree)
 PULSES_PER_DEG: dict[str, tuple[float, ...]] = {
     m: tuple(float(x) for x in core.default_pulses_per_degree(m.lower())) for m in GROUP_MACHINE.values()}
 
@@ -35,8 +35,8 @@ class LimitsRow:
 
 
 _INF = math.inf
-#: fallback joint limits (DESIGN.md §4); the URDFs in urdf/ take precedence (arcloop.joint_limits).
-#: MA1440 position limits are not given in DESIGN.md: +-pi on every axis is a placeholder; its velocity
+#: fallback joint limits (docs/process.md, kinematics); the URDFs in urdf/ take precedence (arcloop.dx200.joint_limits).
+#: MA1440 position limits are not given in docs/process.md: +-pi on every axis is a placeholder; its velocity
 #: limits are copied from the MA2010 as a placeholder too.
 LIMITS_TABLE: dict[str, LimitsRow] = {
     "MA2010": LimitsRow(
@@ -59,7 +59,7 @@ VJ_MAX_PERCENT = 100.0
 
 
 def weld_condition_number(feed_ipm: float) -> int:
-    """The arc-start condition file number used for ER4043 at a given wire feed (DESIGN.md §5)."""
+    """The arc-start condition file number used for ER4043 at a given wire feed (docs/dx200.md)."""
     return int(round(feed_ipm / 10.0)) + 200
 
 
@@ -75,7 +75,7 @@ def pulses_to_rad(pulses: np.ndarray, machine: str) -> np.ndarray:
     return np.radians(np.asarray(pulses, dtype=float) / ppd)
 
 
-# ---- the UDP state stream (MotoPlus app, DESIGN.md §5) -------------------------------------------
+# ---- the UDP state stream (MotoPlus app, docs/dx200.md) -------------------------------------------
 STATE_PORT = 11000
 STATE_RATE_HZ = 250.0            #: packets per second (of controller time)
 

@@ -1,7 +1,7 @@
 """Joint limits of the cell's machines: the one place where they are read.
 
 Source order: the URDFs in ``urdf/`` (a small XML parse, no ROS), else the table in
-:mod:`arcloop.dx200_constants`. A URDF file is matched to a machine by its file name containing the
+:mod:`arcloop.dx200.constants`. A URDF file is matched to a machine by its file name containing the
 machine name (``ma2010*.urdf``, ``ma1440*.urdf``, ``d500b*.urdf``, case-insensitive); its movable joints
 (revolute, continuous, prismatic) are taken in chain order from the root link. If only a cell URDF is
 present, joints whose names start with the machine name (e.g. ``ma2010_joint_1``) are used.

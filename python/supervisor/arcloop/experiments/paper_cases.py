@@ -2,7 +2,7 @@
 
 OC / OH: open loop, nominal speeds from the cold / hot model. CC / CH: closed loop, each
 layer's speeds solved from the previous layer's measured heights with the cold / hot model
-(the control law of :mod:`arcloop.loop.control_law`, DESIGN.md section 1).
+(the control law of :mod:`arcloop.loop.control_law`, docs/process.md, control law).
 
 Both ways to run a case drive the same :class:`arcloop.loop.sequencer.Sequencer`:
 

@@ -4,9 +4,9 @@
 - :mod:`.parser`: :func:`parse_job` (``.JBI`` text -> Job), :class:`InformSyntaxError`
 - :mod:`.validate`: :func:`validate`, :func:`check_text`, :func:`check_file` (issues with file lines)
 - :mod:`.writer`: :class:`LayerJob`, :class:`WriterConfig`, :func:`write_layer_job`
-- :mod:`.from_plan`: :func:`layer_job_from_plan` (a layer of ``arcloop.planner.Plan`` in driving order)
+- :mod:`.from_plan`: :func:`layer_job_from_plan` (a layer of ``arcloop.plan.plan.Plan`` in driving order)
 
-Controller constants (pulses per degree, name and line limits) are in :mod:`arcloop.dx200_constants`.
+Controller constants (pulses per degree, name and line limits) are in :mod:`arcloop.dx200.constants`.
 """
 from arcloop.inform.job import Instruction, Job, Motion, Position, format_job, split_position_name
 from arcloop.inform.parser import InformSyntaxError, parse_instruction, parse_job

@@ -1,4 +1,4 @@
-"""A planned layer (``arcloop.planner.Plan``) as a :class:`LayerJob` for the writer.
+"""A planned layer (``arcloop.plan.plan.Plan``) as a :class:`LayerJob` for the writer.
 
 The plan holds joints per segment endpoint in path order and a driving direction per layer; the job
 needs them in driving order: point ``pi[0]`` first, segment ``si[k]`` from ``pi[k]`` to ``pi[k+1]``

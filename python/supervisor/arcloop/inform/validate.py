@@ -3,7 +3,7 @@
 Checks: the job name (DX200 rules), ``///NPOS`` against the positions present, duplicate / undefined /
 unused positions, position groups against ``///GROUPn``, speeds (``V=`` within the configured bounds
 and never 0, ``VJ=`` in 0..100 %), pulse positions against the joint limits (URDF via
-:mod:`arcloop.joint_limits`), unknown instructions, ``NOP`` first, ``END`` last (and nothing after it),
+:mod:`arcloop.dx200.joint_limits`), unknown instructions, ``NOP`` first, ``END`` last (and nothing after it),
 ``ARCON`` without ``ARCOF`` (warning), the per-job line limit.
 """
 from __future__ import annotations

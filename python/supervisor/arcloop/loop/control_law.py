@@ -1,4 +1,4 @@
-"""The control law, one pure function per step (DESIGN.md section 1), used by every build and experiment.
+"""The control law, one pure function per step (docs/process.md, control law), used by every build and experiment.
 
     e[i-1]     = h[i-1] - h_d[i-1]                 the last layer's measured error (mm, NaN = not measured)
     dh_d[i]    = dh_nom[i] - e[i-1]                the corrected increment of each segment (mm)

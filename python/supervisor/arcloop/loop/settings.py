@@ -16,7 +16,7 @@ from arcloop.config import schema
 from arcloop.config.process import ProcessConfig
 from arcloop.config.schema import ConfigError, field
 
-#: the lab's smoothness weight (DESIGN.md section 1: beta = 1 / dv_max^2, 0.11 in the closed-loop runs)
+#: the lab's smoothness weight (docs/process.md, control law: beta = 1 / dv_max^2, 0.11 in the closed-loop runs)
 DEFAULT_BETA = 0.11
 
 

@@ -1,7 +1,7 @@
 """The angled-layer planner: from a part and a process model to every layer's heights, speeds and poses.
 
 A part is a closed torch path (a circle or a polyline from a CSV) in the part frame P, swept about a
-rotation axis by a total angle (DESIGN.md section 2). Each layer is the previous one rotated by the
+rotation axis by a total angle (docs/process.md, demonstration part). Each layer is the previous one rotated by the
 layer angle theta about the axis, so a point at distance r from the axis grows by r sin(theta) per
 layer. With the height envelope [dh_min, dh_max] and the path's extent e perpendicular to the axis:
 

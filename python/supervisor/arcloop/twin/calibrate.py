@@ -37,7 +37,7 @@ log = logging.getLogger("arcloop.twin.calibrate")
 
 RUNS = ("open_loop_hot_model", "closed_loop_cold_model", "closed_loop_hot_model")
 SHORT = {"open_loop_hot_model": "OH", "closed_loop_cold_model": "CC", "closed_loop_hot_model": "CH"}
-REAL_FINAL_RMSE = {"OH": 10.55, "CC": 1.18, "CH": 0.57}   # DESIGN.md section 6
+REAL_FINAL_RMSE = {"OH": 10.55, "CC": 1.18, "CH": 0.57}   # docs/process.md, real data
 SEGMENT_LENGTH_MM = np.pi * 50.0 / 50.0                    # 50 points on the D=50 mm circle
 INTERLAYER_S = 10.0                                         # torch return between layers (assumed)
 

@@ -2,7 +2,7 @@
 
 What a real cell does, the twin does through the same boundaries:
 
-- the controller is :class:`~arcloop.twin.dx200_emulator.Dx200Emulator` (FTP, port-80 commands,
+- the controller is :class:`~arcloop.twin.dx200.emulator.Dx200Emulator` (FTP, port-80 commands,
   the UDP state stream to the daemon);
 - when a layer job switches the arc on, the plant deposits the layer at the job's own ``V=``
   speeds (read back from the uploaded job, never from the supervisor), in its driving direction,

@@ -16,7 +16,7 @@ What is drawn (parameters in :class:`RendererConfig`):
 Geometry: the caller gives the arc point and the bead trail in the camera frame C (mm,
 OpenCV convention: z along the optical axis, x right, y down); they come from the emulator's
 joint states through the kinematics and the camera's hand-eye pose (``X_CW = X_WC^-1``).
-:func:`pinhole_projector` is the stand-in projection (DESIGN.md section 3 intrinsics, no
+:func:`pinhole_projector` is the stand-in projection (docs/process.md, camera intrinsics, no
 distortion); ``camera_model_projector`` uses the project's C++ CameraModel when it is bound.
 """
 from __future__ import annotations

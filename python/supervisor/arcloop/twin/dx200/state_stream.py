@@ -1,4 +1,4 @@
-"""The emulated controller's clock and its UDP state stream (DESIGN.md §5 packet, :mod:`arcloop.dx200.state`).
+"""The emulated controller's clock and its UDP state stream (docs/dx200.md packet, :mod:`arcloop.dx200.state`).
 
 Controller time advances in ticks of 4 ms (250 Hz at ``time_scale`` 1), paced against the wall clock;
 each tick the job interpreter runs and one packet goes to ``state_to`` carrying the exact state at its
