@@ -14,7 +14,6 @@ from pathlib import Path
 from arcloop.config import schema
 from arcloop.config.schema import ConfigError, field
 
-_CELL_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 
 
@@ -126,8 +125,12 @@ class CellConfig:
                                  "hand-eye on the MA1440 flange, frame source.")
 
     def validate(self) -> None:
-        if not _CELL_NAME.match(self.cell):
-            raise ConfigError(f"cell: expected letters, digits, '_' or '-', got {self.cell!r}")
+        from arcloop import core  # the key builder owns the rule: a cell name is one key chunk
+
+        try:
+            core.Keys(self.cell)
+        except ValueError:
+            raise ConfigError(f"cell: expected letters, digits, '_' or '-', got {self.cell!r}") from None
 
 
 def load_cell_config(path: str | Path, override: dict | None = None) -> CellConfig:
