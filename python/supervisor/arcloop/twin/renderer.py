@@ -41,9 +41,9 @@ A320_FX, A320_FY, A320_CX, A320_CY = 724.708, 722.781, 177.986, 137.794
 class RendererConfig:
     width: int = 320                      # px
     height: int = 240                     # px
-    fps: float = 30.0                     # frames per second
+    fps: float = 30.0                     # frames per second (Hz)
     background_counts: float = 7500.0     # raw counts of the scene at ambient
-    background_noise: float = 35.0        # std of the sensor noise (counts)
+    background_noise_counts: float = 35.0  # std of the sensor noise (counts)
     core_peak_counts: float = 22000.0     # core peak above background (counts)
     core_sigma_u_px: float = 2.2          # core width (px)
     core_sigma_v_px: float = 3.0          # core height (px)
@@ -188,7 +188,7 @@ class Renderer:
         # Sensor noise: a bank of pre-drawn background frames, one picked per frame (drawing 77k
         # normals per frame was most of the render time; the repeat is invisible to the tracker).
         self._backgrounds = [
-            (c.background_counts + self.rng.normal(0.0, c.background_noise, (c.height, c.width))).astype(np.float32)
+            (c.background_counts + self.rng.normal(0.0, c.background_noise_counts, (c.height, c.width))).astype(np.float32)
             for _ in range(32)]
 
     def _blob(self, img: np.ndarray, u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0,
