@@ -7,6 +7,8 @@ echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
 echo "== Flame tracking per frame, C++ vs the lab's NumPy+OpenCV-Python method (bench/flame_tracker_bench.py)"
 $PY bench/flame_tracker_bench.py --build build
+echo "== Camera frame message, core codec vs struct+numpy (bench/frame_message_bench.py)"
+$PY bench/frame_message_bench.py
 echo "== Kinematics (bench/kinematics_bench.cpp)"
 build/kinematics_bench
 echo "== DX200 state packet decode (bench/dx200_state_bench.cpp)"

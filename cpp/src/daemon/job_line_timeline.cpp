@@ -11,7 +11,7 @@ SegmentLines::SegmentLines(const std::vector<int>& line_of_segment)
     : segments_(static_cast<int>(line_of_segment.size())) {
   for (size_t k = 0; k < line_of_segment.size(); ++k) {
     const int line = line_of_segment[k];
-    ARCLOOP_THROW_UNLESS(line >= 0 && line <= kMaxLine, "segment ", k, ": job line ", line, " out of range 0..",
+    ARCLOOP_THROW_UNLESS(line >= 0 && line <= kMaxLine, "layer: segment_lines[", k, "]: job line ", line, " out of range 0..",
                          kMaxLine);
     if (static_cast<int>(segment_of_line_.size()) <= line) segment_of_line_.resize(line + 1, -1);
     segment_of_line_[line] = static_cast<int>(k);

@@ -153,10 +153,7 @@ nlohmann::json LayerMonitor::BeginLayer(const nlohmann::json& spec) {
   for (size_t k = 0; k < lines.size(); ++k) {
     ARCLOOP_THROW_UNLESS(lines[k].is_array() && lines[k].size() == 2, "layer: segment_lines[", k,
                          "] must be [job, line]");
-    const int line = lines[k][1].get<int>();
-    ARCLOOP_THROW_UNLESS(line >= 0 && line <= SegmentLines::kMaxLine, "layer: segment_lines[", k, "] line ", line,
-                         " out of range");
-    line_of_segment.push_back(line);
+    line_of_segment.push_back(lines[k][1].get<int>());  // range-checked by SegmentLines
   }
   layer->segments = SegmentLines(line_of_segment);
   layer->flattening.p_PR_P = Vec3(spec.at("axis_point_mm"), "axis_point_mm");

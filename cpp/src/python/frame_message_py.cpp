@@ -54,9 +54,7 @@ py::bytes Encode(const py::array& pixels, std::int64_t timestamp_ns, std::uint64
   RequirePixels(pixels.ndim() == 2 && (u16 || u8) && dt.byteorder() != '>',
                 "expected a 2-D uint16 or uint8 array, got " + py::str(dt).cast<std::string>() + " with " +
                     std::to_string(pixels.ndim()) + " dimensions");
-  const py::ssize_t rows = pixels.shape(0), cols = pixels.shape(1);
-  RequirePixels(rows >= 1 && rows <= 65535 && cols >= 1 && cols <= 65535,
-                "size " + std::to_string(cols) + "x" + std::to_string(rows) + " out of range");
+  const py::ssize_t rows = pixels.shape(0), cols = pixels.shape(1);  // their range: FrameMessageSize
   // Rows may be strided (a cv::Mat step); only gaps inside a row or reversed rows need a copy.
   const bool rows_ok = pixels.strides(1) == dt.itemsize() && pixels.strides(0) >= cols * dt.itemsize();
   const py::array a = rows_ok ? pixels : py::array::ensure(pixels, py::array::c_style);

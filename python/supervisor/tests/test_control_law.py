@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from arcloop.config import schema
 from arcloop.config.process import ProcessConfig
 from arcloop.config.schema import ConfigError
 from arcloop.loop.control_law import certified_speeds, corrected_targets, speed_request
@@ -61,7 +62,7 @@ def test_settings_precedence_default_then_process_then_command_line():
     assert s.beta == 0.5
     s = LoopSettings.resolve(_process(beta=0.5), {"beta": 0.2, "v_min_mm_s": 5.0, "v_max_mm_s": None, "mode": "open"})
     assert (s.beta, s.v_min_mm_s, s.v_max_mm_s, s.mode) == (0.2, 5.0, 15.0, "open")
-    assert LoopSettings.from_dict(s.to_dict()) == s
+    assert schema.from_mapping(LoopSettings, schema.to_dict(s)) == s   # as the build store keeps them
 
 
 @pytest.mark.parametrize("override, key", [

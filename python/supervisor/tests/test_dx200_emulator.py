@@ -329,9 +329,10 @@ def test_callbacks_arc_segments_progress_and_hold(tmp_path, layer):
             c.hold(True)
             st = c.rstats()
             assert st.hold and not st.running
-            line_at_hold, t_hold = emu.job_line, emu.sim_time
+            held = emu.snapshot()
             time.sleep(0.3)
-            assert emu.job_line == line_at_hold and emu.sim_time > t_hold
+            later = emu.snapshot()
+            assert later.line == held.line and later.time_s > held.time_s
             c.hold(False)
             c.start()                                         # resume the held job
             c.wait_until(lambda s: not s.running, 60, 0.05)
@@ -352,7 +353,7 @@ def test_callbacks_arc_segments_progress_and_hold(tmp_path, layer):
     for a, b in zip(prog, prog[1:]):
         if a.line == b.line:
             assert b.fraction >= a.fraction
-    assert any(line_at_hold == s.line for s in movl_ends)
+    assert any(held.line == s.line for s in movl_ends)
 
 
 def test_parent_job_calls_its_parts_in_order(tmp_path, layer):

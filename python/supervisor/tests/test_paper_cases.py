@@ -19,7 +19,7 @@ from arcloop.cli import main
 from arcloop.experiments.inprocess import InProcessCell
 from arcloop.experiments.paper_cases import CASES, planned_tube, run_case
 from arcloop.twin.calibrate import per_layer_rmse, read_run
-from arcloop.twin.plant import COLD, HOT
+from arcloop.twin.plant import COLD, HOT, Plant, default_plant_params
 from conftest import FIXTURES
 
 FIX = FIXTURES / "rpi_bent_tube"
@@ -49,10 +49,12 @@ def test_in_process_daemon_solves_with_the_core_optimizer_against_closed_form():
     """Unconstrained, no smoothing: the in-process speed plan is the model's inverse; bounded, within bounds."""
     from arcloop.loop.control_law import corrected_targets, speed_request
 
-    cell = InProcessCell(plant=None, plan=None, interlayer_s=0.0)   # the speed service needs no plant
-    target = np.linspace(1.5, 1.9, 48)
-    t = corrected_targets(target, np.zeros(48))
-    ans = cell.speed_plan(speed_request(t, np.full(48, 8.0), COLD.a, COLD.b, 0.5, 50.0, 0.0))
+    plan = planned_tube(2)
+    cell = InProcessCell(Plant(default_plant_params(), plan.n_segments, plan.segment_length_mm), plan, 0.0)
+    n = plan.n_segments
+    target = np.linspace(1.5, 1.9, n)
+    t = corrected_targets(target, np.zeros(n))
+    ans = cell.speed_plan(speed_request(t, np.full(n, 8.0), COLD.a, COLD.b, 0.5, 50.0, 0.0))
     assert ans["converged"]
     np.testing.assert_allclose(ans["v"], COLD.speed(target), rtol=1e-4)
     ans2 = cell.speed_plan(speed_request(t, COLD.speed(target), COLD.a, COLD.b, 3.0, 17.0, 0.11))

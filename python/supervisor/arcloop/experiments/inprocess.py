@@ -55,9 +55,9 @@ class InProcessJob:
 class TubeLayers:
     """The sequencer's view of a :class:`TubePlan` (sequencer layer i = tube layer i + 1)."""
 
-    def __init__(self, plan: TubePlan, v_nom_mm_s: np.ndarray) -> None:
+    def __init__(self, plan: TubePlan, v_nom_mm_s: np.ndarray, layers: int | None = None) -> None:
         self.plan = plan
-        self.layers = plan.layers
+        self.layers = plan.layers if layers is None else min(int(layers), plan.layers)
         self.v_nom = np.asarray(v_nom_mm_s, float)
 
     def layer(self, i: int) -> dict[str, Any]:

@@ -117,8 +117,7 @@ def run_case(case: str, layers: int = 105, params: PlantParams | None = None, se
         v_nom = np.clip(v_nom, s.v_min_mm_s, s.v_max_mm_s)
     n = plan.n_segments
     cell = InProcessCell(Plant(params, n, plan.segment_length_mm, seed=seed), plan, s.interlayer_s)
-    source = TubeLayers(plan, v_nom)
-    source.layers = layers
+    source = TubeLayers(plan, v_nom, layers)
     # every layer is recorded: a case never pauses (the open-loop cases run past the stand-off limit
     # as the real open-loop run did, and the plant's measurements have no missing segment)
     loop = LoopSettings(mode=mode, a=model.a, b=model.b, v_min_mm_s=s.v_min_mm_s, v_max_mm_s=s.v_max_mm_s,

@@ -1,7 +1,7 @@
 """One build, end to end, in four steps: prepare (plan and store, or resume them), open the cell,
 run the layer loop, finish (statistics and the report).
 
-``--cell twin`` starts everything itself on loopback (arcloop.loop.cells.TwinCell); a cell YAML
+``--cell twin`` starts everything itself on loopback (arcloop.loop.cells.LoopbackTwin); a cell YAML
 joins a real controller and an already running daemon (RealCell). Either way the same sequencer,
 control law, job writer and daemon link run the layers.
 """
@@ -86,7 +86,7 @@ class Build:
             o.twin = TwinOptions(**{**saved["twin"], "seed": int(saved["twin"]["seed"]) + 1})
             plan = Plan.load(plan_path)
             process = schema.from_mapping(ProcessConfig, store.meta("process"), "<build store>")
-            settings = LoopSettings.from_dict(store.meta("loop_settings"))
+            settings = schema.from_mapping(LoopSettings, store.meta("loop_settings"), "<build store>")
             store.event("resume", f"resumed at layer {store.first_incomplete_layer()}")
             return Prepared(plan, plan_path, store, process, settings)
         from arcloop.config.part import load_part
@@ -100,7 +100,7 @@ class Build:
             raise Paused("the plan has unreachable points: " + "; ".join(problems))
         plan.save(plan_path)
         store = BuildStore.create(store_path, {"part": str(o.part), "model_name": process.name, "mode": settings.mode,
-                                               "options": o.to_dict(), "loop_settings": settings.to_dict(),
+                                               "options": o.to_dict(), "loop_settings": schema.to_dict(settings),
                                                "process": schema.to_dict(process)})
         n_layers = plan.n_layers if o.layers is None else min(o.layers, plan.n_layers)
         store.save_plan(plan.h_d[:n_layers], plan.dh_nom[:n_layers], plan.v_nom[:n_layers], plan.directions[:n_layers])

@@ -2,7 +2,7 @@
 
 A :class:`Cell` gives the build a Zenoh session on the cell, its config, the controller link the
 sequencer drives and, for the twin only, the twin link (the part's state and its ground truth).
-``TwinCell.start`` starts the daemon and the twin cell process on loopback, on free ports; every
+``LoopbackTwin.start`` starts the daemon and the twin cell process on loopback, on free ports; every
 process started here dies with the supervisor (PR_SET_PDEATHSIG), so a killed supervisor never
 leaves a twin welding on its own. ``RealCell.join`` points at a real controller and an already
 running daemon (cell YAML).
@@ -130,7 +130,7 @@ class RealCell:
         self.session.close()
 
 
-class TwinCell:
+class LoopbackTwin:
     """The twin on loopback: the daemon (the cell's Zenoh router) and the twin cell process
     (DX200 emulator, plant, IR camera), both started and stopped here."""
 
@@ -145,7 +145,7 @@ class TwinCell:
         self._twin_log: Any = None
 
     @classmethod
-    def start(cls, run_dir: Path, plan_path: Path, part_state: bytes | None, opts: TwinOptions) -> "TwinCell":
+    def start(cls, run_dir: Path, plan_path: Path, part_state: bytes | None, opts: TwinOptions) -> "LoopbackTwin":
         cell = cls()
         try:
             cell._start(run_dir, plan_path, part_state, opts)
@@ -224,5 +224,5 @@ class TwinCell:
 def open_cell(cell: str, run_dir: Path, plan_path: Path, part_state: bytes | None, twin: TwinOptions) -> Cell:
     """``cell`` = "twin" starts the twin; anything else is a cell YAML to join."""
     if cell == "twin":
-        return TwinCell.start(run_dir, plan_path, part_state, twin)
+        return LoopbackTwin.start(run_dir, plan_path, part_state, twin)
     return RealCell.join(cell)

@@ -7,7 +7,6 @@ resumed build runs with the settings it started with.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -24,10 +23,10 @@ DEFAULT_BETA = 0.11
 class LoopSettings:
     """How each layer's speeds are chosen and when the build pauses instead of guessing."""
 
+    a: float = field(doc="Process model exponent a of dh = exp(b) v^a (from the process YAML).", max=-1e-9)
+    b: float = field(doc="Process model intercept b (ln mm at 1 mm/s, from the process YAML).")
     mode: str = field("closed", doc="closed: correct each layer from the last one's measured heights; open: "
                                     "nominal speeds only.", choices=("open", "closed"))
-    a: float = field(-0.37, doc="Process model exponent a of dh = exp(b) v^a (from the process YAML).", max=-1e-9)
-    b: float = field(1.215, doc="Process model intercept b (ln mm at 1 mm/s, from the process YAML).")
     v_min_mm_s: float = field(3.0, doc="Slowest torch speed the optimiser may command (mm/s).", min=0.1)
     v_max_mm_s: float = field(17.0, doc="Fastest torch speed the optimiser may command (mm/s).", min=0.1)
     beta: float = field(DEFAULT_BETA, doc="Smoothness weight of the speed profile (1/dv_max^2, (mm/s)^-2).", min=0.0)
@@ -55,11 +54,4 @@ class LoopSettings:
         if process.beta is not None:
             data["beta"] = process.beta
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
-        return schema.from_mapping(cls, data, source)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "<build store>") -> "LoopSettings":
         return schema.from_mapping(cls, data, source)

@@ -53,10 +53,6 @@ __all__ = ["ArcEvent", "Dx200Emulator", "EmulatorSnapshot", "ProgressSample", "R
 log = logging.getLogger("arcloop.twin.dx200.emulator")
 
 
-def _state_field(name: str, doc: str) -> property:
-    return property(lambda self: getattr(self._state, name), doc=doc)
-
-
 class Dx200Emulator:
     """The emulated controller. ``start()`` binds and serves; ``stop()`` stops every thread and socket.
 
@@ -126,20 +122,10 @@ class Dx200Emulator:
         self._threads: list[threading.Thread] = []
         self.ports: dict[str, int] = {}
 
-    # ---- the controller's state (read without the lock: a value of one moment) ------------------
-    sim_time = _state_field("sim_time", "Controller time (s).")
-    robot_q = _state_field("robot_q", "MA2010 joints (rad).")
-    station_q = _state_field("station_q", "D500B joints (rad).")
-    robot2_q = _state_field("robot2_q", "MA1440 joints (rad).")
-    servo_on = _state_field("servo_on", "Servo power on.")
-    running = _state_field("running", "A job is running.")
-    hold = _state_field("hold", "HOLD is on.")
-    alarm = _state_field("alarm", "The alarm (RESET clears it), or None.")
-    error = _state_field("error", "The error (CANCEL clears it), or None.")
-    arc_on = _state_field("arc_on", "The arc is on.")
-    job_name = _state_field("job_name", "The selected job.")
-    job_line = _state_field("job_line", "Line of the running job (NOP = 0).")
-    job_step = _state_field("job_step", "Motion step of the running job.")
+    @property
+    def sim_time(self) -> float:
+        """Controller time (s), read without the lock (a value of one moment; snapshot() for a consistent set)."""
+        return self._state.sim_time
 
     @property
     def gate(self) -> Callable[[float], None] | None:
