@@ -34,6 +34,10 @@ find_package(Threads REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Embed Development.Module)
 find_package(pybind11 CONFIG REQUIRED)
+# Aravis 0.8, the GigE Vision library of the daemon's genicam camera source (Debian libaravis-dev;
+# its aravis-0.8.pc also needs libusb-1.0-0-dev, which the -dev package does not pull in).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET aravis-0.8)
 
 if(TARGET NLopt::nlopt_cxx)
   set(ARCLOOP_NLOPT NLopt::nlopt_cxx)
@@ -79,7 +83,8 @@ target_compile_definitions(arcloop_bus PRIVATE ARCLOOP_DEFAULT_PYTHON="${Python_
 file(GLOB ARCLOOP_DAEMON_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/cpp/src/daemon/*.cpp)
 list(FILTER ARCLOOP_DAEMON_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(arcloop_daemon_lib STATIC ${ARCLOOP_DAEMON_SOURCES})
-target_link_libraries(arcloop_daemon_lib PUBLIC arcloop_bus)
+# PUBLIC: the genicam tests and benchmark drive Aravis's fake camera through the same library.
+target_link_libraries(arcloop_daemon_lib PUBLIC arcloop_bus PkgConfig::ARAVIS)
 target_compile_options(arcloop_daemon_lib PRIVATE ${ARCLOOP_WARNINGS})
 add_executable(arcloopd cpp/src/daemon/main.cpp)
 target_link_libraries(arcloopd PRIVATE arcloop_daemon_lib)
@@ -136,4 +141,33 @@ if(ARCLOOP_BUILD_BENCH)
     target_compile_definitions(${name} PRIVATE
       ARCLOOP_PYTHON_EXECUTABLE="${Python_EXECUTABLE}")
   endforeach()
+  if(TARGET genicam_frame_bench)
+    # It measures on the tests' cell scene (cpp/tests/support/cell_scene.h), which reports through GoogleTest.
+    find_package(GTest REQUIRED)
+    target_link_libraries(genicam_frame_bench PRIVATE GTest::gtest)
+  endif()
 endif()
+
+# ---- twin GigE Vision camera: arcloop-gv-camera (helper HD's block) -----------------
+# The twin's IR camera as a GigE Vision camera on loopback: Aravis's fake GigE Vision camera
+# answers GVCP, arcloop streams the twin's frames (docs/twin.md "The GigE Vision camera").
+# Aravis 0.8 through pkg-config: the daemon's PkgConfig::ARAVIS above, found here if it is not.
+if(NOT TARGET PkgConfig::ARAVIS)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(ARAVIS REQUIRED IMPORTED_TARGET aravis-0.8)
+endif()
+file(GLOB ARCLOOP_TWIN_CAMERA_SOURCES CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/cpp/src/twin_camera/*.cpp)
+list(FILTER ARCLOOP_TWIN_CAMERA_SOURCES EXCLUDE REGEX ".*/gv_camera_main\\.cpp$")
+add_library(arcloop_twin_camera STATIC ${ARCLOOP_TWIN_CAMERA_SOURCES})
+target_link_libraries(arcloop_twin_camera PUBLIC arcloop_core PRIVATE PkgConfig::ARAVIS)
+target_compile_options(arcloop_twin_camera PRIVATE ${ARCLOOP_WARNINGS})
+add_executable(arcloop-gv-camera cpp/src/twin_camera/gv_camera_main.cpp)
+target_link_libraries(arcloop-gv-camera PRIVATE arcloop_twin_camera)
+target_compile_options(arcloop-gv-camera PRIVATE ${ARCLOOP_WARNINGS})
+if(TARGET test_twin_camera)
+  # cpp/tests/twin_camera/: reads the camera back with Aravis's own client (ArvCamera).
+  target_link_libraries(test_twin_camera PRIVATE arcloop_twin_camera PkgConfig::ARAVIS)
+  target_compile_definitions(test_twin_camera PRIVATE ARCLOOP_GV_CAMERA_PATH="$<TARGET_FILE:arcloop-gv-camera>")
+  add_dependencies(test_twin_camera arcloop-gv-camera)
+endif()
+# ---- end of the twin GigE Vision camera block ----------------------------------------

@@ -2,7 +2,12 @@
 
 #include <unistd.h>
 
+#include <algorithm>
+#include <cmath>
+
 #include "arcloop/camera/frame_message.h"
+#include "arcloop/daemon/genicam_source.h"
+#include "arcloop/daemon/steady_clock.h"
 #include "arcloop/util/log.h"
 #include "arcloop/util/throw.h"
 #include "arcloop/util/version.h"
@@ -14,12 +19,7 @@ Daemon::Daemon(Bus& bus, CellConfig config)
   robot_state_pub_ = bus_.DeclarePublisher(keys_.RobotState(), Delivery::kBestEffort);
   stats_pub_ = bus_.DeclarePublisher(keys_.DaemonStats(), Delivery::kBestEffort);
   StartMeasurement();
-  const auto& controller = config_.raw.at("controller");
-  state_receiver_ = std::make_unique<StateReceiver>(
-      controller.at("state_host").get<std::string>(), controller.at("state_port").get<int>(),
-      [this](double t, const Dx200State& s) { OnState(t, s); });
-  Log(LogLevel::kInfo, "reading the DX200 state stream on udp ", controller.at("state_host").get<std::string>(), ":",
-      state_receiver_->port());
+  StartStateSource();
   telemetry_ = std::thread([this] { TelemetryLoop(); });
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonStatus(), [this](const Query&) {
     return QueryAnswer{Status().dump()};
@@ -48,6 +48,58 @@ Daemon::Daemon(Bus& bus, CellConfig config)
 
 Daemon::~Daemon() { Stop(); }
 
+void Daemon::StartStateSource() {
+  const auto& controller = config_.raw.at("controller");
+  const std::string protocol = controller.value("protocol", std::string("ethernet"));
+  if (protocol != "hses") {
+    state_receiver_ = std::make_unique<StateReceiver>(
+        controller.at("state_host").get<std::string>(), controller.at("state_port").get<int>(),
+        [this](double t, const Dx200State& s) { OnState(t, s); });
+    Log(LogLevel::kInfo, "reading the DX200 state stream on udp ", controller.at("state_host").get<std::string>(),
+        ":", state_receiver_->port());
+    return;
+  }
+  HsesPollerOptions o = DefaultHsesPollerOptions();
+  o.host = controller.at("host").get<std::string>();
+  o.port = controller.at("hses_port").get<int>();
+  o.rate_hz = controller.at("state_poll_hz").get<double>();
+  const auto copy = [](const Eigen::VectorXd& from, auto* to) {
+    if (from.size() == static_cast<Eigen::Index>(to->size()))
+      for (std::size_t i = 0; i < to->size(); ++i) (*to)[i] = from[static_cast<Eigen::Index>(i)];
+  };
+  copy(pulses_per_degree_[static_cast<int>(Machine::kMA2010)], &o.robot1_pulses_per_degree);
+  copy(pulses_per_degree_[static_cast<int>(Machine::kMA1440)], &o.robot2_pulses_per_degree);
+  copy(pulses_per_degree_[static_cast<int>(Machine::kD500B)], &o.station_pulses_per_degree);
+  hses_poller_ = std::make_unique<HsesStatePoller>(o, [this](double t, const Dx200State& s) { OnState(t, s); });
+  Log(LogLevel::kInfo, "polling the DX200 state over HSES udp ", o.host, ":", o.port, " at ", o.rate_hz,
+      " Hz (RB1, RB2, ST1 pulses, status, job line; host-clock time stamps)");
+}
+
+void Daemon::WatchHses() {
+  if (!hses_poller_) return;
+  const double now = SteadySeconds();
+  const double last = hses_poller_->last_answer_t();
+  const double since_start =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
+  // A stall: no complete set for 10 poll periods (at least 0.25 s), or none in the first second.
+  const double limit = std::max(0.25, 10.0 / hses_poller_->options().rate_hz);
+  const bool stalled = last > 0 ? now - last > limit : since_start > std::max(1.0, limit);
+  if (stalled && !hses_stalled_) {
+    hses_stall_since_ = last > 0 ? last : now - since_start;
+    const std::string device = "HSES " + hses_poller_->options().host + ":" +
+                               std::to_string(hses_poller_->options().port);
+    std::string err = hses_poller_->LastError();
+    if (err.rfind(device + ": ", 0) == 0) err = err.substr(device.size() + 2);
+    Log(LogLevel::kWarning, device, ": no joint states for ", std::round((now - hses_stall_since_) * 10) / 10,
+        " s (", hses_poller_->timeouts(), " timeouts, ", hses_poller_->bad(), " bad answers",
+        err.empty() ? "" : "; last: ", err, ")");
+  } else if (!stalled && hses_stalled_) {
+    Log(LogLevel::kInfo, "HSES ", hses_poller_->options().host, ":", hses_poller_->options().port,
+        ": joint states again after a ", std::round((last - hses_stall_since_) * 1000) / 1000, " s gap");
+  }
+  hses_stalled_ = stalled;
+}
+
 nlohmann::json Daemon::Status() const {
   const double uptime = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   return {{"name", "arcloopd"},
@@ -57,11 +109,17 @@ nlohmann::json Daemon::Status() const {
           {"uptime_s", uptime},
           {"config", config_.source},
           {"config_digest", config_.digest},
+          {"state_source", hses_poller_ ? "hses" : "udp"},
           {"state_port", state_port()},
           {"state_packets", state_receiver_ ? state_receiver_->packets() : 0},
           {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0},
+          {"hses", hses_poller_ ? hses_poller_->StatusJson() : nlohmann::json()},
           {"speed_plans", speed_service_.solved()},
           {"bad_frames", bad_frames_.load()},
+          {"camera_source", camera_source_ ? nlohmann::json{{"frames", camera_source_->frames()},
+                                                            {"errors", camera_source_->errors()},
+                                                            {"gaps", camera_source_->gaps()}}
+                                           : nlohmann::json()},
           {"measurement", monitor_ ? monitor_->Stats() : nlohmann::json()}};
 }
 
@@ -83,10 +141,19 @@ void Daemon::StartMeasurement() {
       cam.at("width").get<int>(), cam.at("height").get<int>(), X_FC);
   const std::string urdf = config_.raw.at("_urdf").get<std::string>();
   const CellModel cell = CellModel::FromUrdfFile(urdf);
+  for (Machine m : {Machine::kMA2010, Machine::kMA1440, Machine::kD500B})
+    if (cell.has(m)) pulses_per_degree_[static_cast<int>(m)] = cell.pulses_per_degree(m);
   const auto& src = cam.at("source");
   const std::string kind = src.at("kind").get<std::string>();
   LayerMonitorOptions options;
-  // The twin stamps frames and state packets with its simulated controller clock.
+  // The twin stamps frames and state packets with its simulated controller clock. HSES carries no
+  // controller clock: the poller stamps states with the host clock, as on a real cell, so the frames
+  // must be host-stamped too.
+  const bool hses = config_.raw.at("controller").value("protocol", std::string("ethernet")) == "hses";
+  ARCLOOP_THROW_UNLESS(!(hses && kind == "twin"), config_.source,
+                       ": controller.protocol hses stamps joint states with the host clock, but camera.source.kind "
+                       "twin stamps frames with the twin's controller clock: use a host-stamped camera source "
+                       "(genicam, device, gstreamer, files) or controller.protocol ethernet");
   options.clock = kind == "twin" ? FusionClock::kController : FusionClock::kHost;
   options.rotation_deg = src.at("rotation_deg").get<int>();
   options.bit_depth = src.at("bit_depth").get<int>();
@@ -107,6 +174,14 @@ void Daemon::StartMeasurement() {
   } else if (kind == "files") {
     camera_source_ = OpenFolderSource(src.at("uri").get<std::string>(), src.at("fps").get<double>(), true,
                                       monitor_->queue());
+  } else if (kind == "genicam") {
+    // A GigE Vision camera through Aravis: frames stamped with the camera's clock mapped to the host's.
+    const GenicamSourceOptions genicam = GenicamSourceOptions::FromConfig(src);
+    const int depth = genicam.pixel_format == "Mono8" ? 8 : 16;
+    ARCLOOP_THROW_UNLESS(depth == options.bit_depth, config_.source, ": camera.source.pixel_format ",
+                         genicam.pixel_format, " gives ", depth, "-bit frames but camera.source.bit_depth is ",
+                         options.bit_depth, ": every frame would be skipped");
+    camera_source_ = OpenGenicamSource(genicam, monitor_->queue());
   } else {
     camera_source_ = OpenVideoCaptureSource(src.at("uri").get<std::string>(), monitor_->queue());
   }
@@ -158,6 +233,7 @@ void Daemon::TelemetryLoop() {
                                   {"station_rad", ToJson(s.StationRad())}};
       robot_state_pub_->Put(msg.dump());
     }
+    WatchHses();
     if (std::chrono::steady_clock::now() >= next_stats) {
       next_stats += std::chrono::seconds(1);
       stats_pub_->Put(Status().dump());
@@ -175,6 +251,7 @@ void Daemon::Stop() {
   stop_cv_.notify_all();
   if (telemetry_.joinable()) telemetry_.join();
   if (state_receiver_) state_receiver_->Stop();
+  if (hses_poller_) hses_poller_->Stop();
   if (frame_subscription_) frame_subscription_->Undeclare();
   if (camera_source_) camera_source_->Stop();
   if (monitor_) monitor_->Stop();

@@ -4,6 +4,7 @@
 //   folder:       a folder of 16-bit (or 8-bit) PNG/TIFF frames, in name order, at a fixed rate
 //   videocapture: an OpenCV VideoCapture device index, file, or GStreamer pipeline string
 //   zenoh:        frames published by the twin (or a camera bridge) on arcloop/<cell>/camera/frame
+//   genicam:      a GigE Vision camera through Aravis (genicam_source.h)
 #include <atomic>
 #include <memory>
 #include <string>
@@ -24,6 +25,8 @@ class CameraSource {
   virtual long frames() const = 0;
   /// Frames the source could not read or decode.
   virtual long errors() const = 0;
+  /// Times the source lost its camera and reconnected (GenICam); 0 for sources that do not.
+  virtual long gaps() const { return 0; }
 };
 
 /// Plays the frames of `folder` (*.png, *.tif, *.tiff, sorted by name) at `fps`, stamped with

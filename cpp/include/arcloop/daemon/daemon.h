@@ -1,6 +1,7 @@
 #pragma once
 // The daemon's wiring: what arcloopd declares on the bus and the services it runs.
 // Construct with an open bus; Stop() (or destruction) undeclares everything.
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -17,6 +18,7 @@
 #include "arcloop/dx200/dx200_state.h"
 #include "arcloop/daemon/cell_config.h"
 #include "arcloop/daemon/camera_source.h"
+#include "arcloop/daemon/hses_state_poller.h"
 #include "arcloop/daemon/layer_monitor.h"
 #include "arcloop/daemon/speed_service.h"
 #include "arcloop/daemon/state_receiver.h"
@@ -36,12 +38,19 @@ class Daemon {
   nlohmann::json Status() const;
   /// Undeclares everything this daemon declared. Idempotent.
   void Stop();
-  /// The UDP port the state stream is read on (controller.state_port; 0 picks one).
+  /// The UDP port the state stream is read on (controller.state_port; 0 picks one); 0 with
+  /// controller.protocol hses.
   int state_port() const { return state_receiver_ ? state_receiver_->port() : 0; }
+  /// The HSES state poller (controller.protocol hses), else nullptr.
+  const HsesStatePoller* hses_poller() const { return hses_poller_.get(); }
 
  private:
   // Camera model, cell model, measurement path and frame source from the config.
   void StartMeasurement();
+  // The controller state source: the MotoPlus UDP stream or, with controller.protocol hses, the poller.
+  void StartStateSource();
+  // Non-real-time (telemetry thread): logs an HSES stall when it starts and ends.
+  void WatchHses();
   // Real-time: called on the state thread for every packet. Never blocks.
   void OnState(double t_host_s, const Dx200State& state);
   // Non-real-time: publishes robot state (<= 50 Hz) and stats (1 Hz).
@@ -59,6 +68,10 @@ class Daemon {
   std::unique_ptr<Declaration> frame_subscription_;
   std::unique_ptr<CameraSource> camera_source_;
   std::unique_ptr<StateReceiver> state_receiver_;
+  std::unique_ptr<HsesStatePoller> hses_poller_;
+  std::array<Eigen::VectorXd, 3> pulses_per_degree_;  // of the cell model, by Machine
+  bool hses_stalled_{false};
+  double hses_stall_since_{0.0};
   std::atomic<long> bad_frames_{0};
 
   // Latest controller state: written by the state thread (try-lock: a busy slot skips one

@@ -238,6 +238,15 @@ class LoopbackTwin:
         hses = base.controller.protocol == "hses"
         if hses:   # the daemon polls the twin's HSES server: its ports are chosen here, before both start
             data["controller"].update({"hses_port": free_udp_port(), "hses_file_port": free_udp_port()})
+            # The twin's controller runs time_scale x faster than the host clock the poller samples on:
+            # poll faster so that a segment still gets several joint states (docs/twin.md).
+            data["controller"]["state_poll_hz"] = min(800.0, max(base.controller.state_poll_hz,
+                                                                 25.0 * opts.time_scale))
+        if base.camera.source.kind == "genicam":
+            # The twin's GigE Vision camera answers on 127.0.0.1 (by IP: opening by device id would
+            # broadcast discovery); it streams only while a job runs (the controller's clock stands still
+            # between jobs), so a long frame wait is not a lost camera here -- the stream watch is.
+            data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0})
         data["urdf"] = str(repo_path(base.urdf))
         run.mkdir(parents=True, exist_ok=True)
         daemon_cfg = run / "daemon_cell.yaml"

@@ -18,7 +18,13 @@ What a real cell does, the twin does through the same boundaries:
   stamped with the emulator's controller clock (the clock of the state stream). The camera renders
   while any job runs, with or without the arc;
 - faults (:mod:`arcloop.twin.faults`) armed for a layer fire when its weld job starts its middle
-  welding move (ftp-refuse: at the job's upload).
+  welding move (ftp-refuse: at the job's upload);
+- when the cell config's ``camera.source.kind`` is ``genicam``, the camera is also a GigE Vision camera
+  (:mod:`arcloop.twin.gv_feed`: an Aravis fake GigE Vision camera on 127.0.0.1:3956): every frame
+  published goes to it too, the same bytes, and it streams it once to the GigE Vision client (the
+  daemon's GenICam source), stamped with the same controller clock; the Zenoh publication stays for
+  viewers. ``start()`` adds ``gv_camera`` (``address``, ``device_id``, ``gvcp_port``) to the ports the
+  ready line prints; ``twin/status`` has ``gv_camera`` (what was sent, what was not, what it streams).
 
 The part persists: ``arcloop/<cell>/twin/state`` answers with the plant's state (npz bytes), which the
 supervisor keeps in the build store; a resumed build restarts the twin from it. ``twin/status``
@@ -39,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from arcloop.bus.frames import encode_frame
 from arcloop.bus.keys import Keys
 from arcloop.config.cell import CellConfig
 from arcloop.dx200.constants import feed_ipm_of_condition
@@ -47,6 +54,7 @@ from arcloop.util.paths import repo_path
 from arcloop.twin.dx200.emulator import ArcEvent, Dx200Emulator, SegmentEvent
 from arcloop.twin.calibrate import INTERLAYER_S
 from arcloop.twin.faults import ALARM_TEXT, Fault, FaultPlan, FaultRecord
+from arcloop.twin.gv_feed import GvCameraFeed
 from arcloop.twin.plant import Plant, PlantParams, PlantSnapshot
 from arcloop.twin.renderer import Renderer, RendererConfig, Scene
 
@@ -89,6 +97,31 @@ def table_height_mm(plan: Any) -> float:
     if plan.n_layers and bool(plan.is_base[0]):
         return float(np.mean(plan.h_d[0])) - float(plan.base_thickness_mm)
     return 0.0
+
+
+def gv_camera_address(uri: str) -> str:
+    """The loopback address the twin's GigE Vision camera answers on: the cell YAML's
+    ``camera.source.uri`` when it is a 127.x.x.x address, else 127.0.0.1 (a device id is not an
+    address: the daemon must open the twin's camera by IP, which the ready line gives)."""
+    import ipaddress
+
+    try:
+        if ipaddress.IPv4Address(uri).is_loopback:
+            return uri
+    except ValueError:
+        pass
+    log.warning("camera.source.uri %r is not a loopback IPv4 address: the twin's GigE Vision camera serves "
+                "127.0.0.1 (open it by that address)", uri)
+    return "127.0.0.1"
+
+
+def gv_link_mbps(width: int, height: int, fps: float, time_scale: float) -> float:
+    """The link the twin camera's packets are paced to (Mbit/s): a GigE link (1000) unless the twin's
+    wall frame rate (``fps`` x ``time_scale``) of Mono16 frames needs more than half of it; then twice
+    what it needs (a time-scaled twin is faster than any real camera; pacing only spares the
+    receiver's socket buffer a whole frame in one burst)."""
+    need = fps * max(1.0, time_scale) * width * height * 2 * 8 * 1.05 / 1e6   # payload + GVSP/IP/UDP headers
+    return max(1000.0, 2.0 * need)
 
 
 @dataclass
@@ -201,6 +234,12 @@ class TwinCell:
         self._thread: threading.Thread | None = None
         self._decls: list[Any] = []
         self._pub = None
+        #: the GigE Vision camera the frames also go to (camera.source.kind genicam), else None
+        self.gv_camera: GvCameraFeed | None = None
+        if cam.source.kind == "genicam":
+            link = gv_link_mbps(cam.width, cam.height, settings.fps, settings.time_scale)
+            self.gv_camera = GvCameraFeed(cam.width, cam.height, fps=settings.fps,
+                                          address=gv_camera_address(cam.source.uri), link_mbps=link)
 
     # ---- geometry --------------------------------------------------------------------------------
     def _camera_joints(self) -> np.ndarray:
@@ -474,7 +513,15 @@ class TwinCell:
                 if scene is not None:
                     frame = self.renderer.render(scene)
                     if frame.delivered:
-                        self._pub.put(frame.message())
+                        msg = frame.message()
+                        if self.gv_camera is not None:
+                            # A camera's clock runs at the host's rate: the GigE Vision frame carries the
+                            # host time it was rendered at, when the emulator stands at the frame's
+                            # instant (the gate), which is what the daemon's HSES poll reads at that time.
+                            # Never blocks; counts what it cannot send.
+                            self.gv_camera.send(encode_frame(frame.pixels, time.monotonic_ns(), frame.index,
+                                                             frame.job_line, frame.layer, frame.flags))
+                        self._pub.put(msg)
                         self.frames_sent += 1
                     else:
                         self.frames_dropped += 1
@@ -502,12 +549,23 @@ class TwinCell:
                     "faults_armed": [str(f) for f in self.faults.armed],
                     "faults_fired": [f.to_dict() for f in self.faults.fired],
                     "camera_lost": self._camera_lost,
+                    "gv_camera": self.gv_camera.status() if self.gv_camera is not None else None,
                     "sim_time_s": self.emu.sim_time}
 
-    def start(self) -> dict[str, int]:
+    def start(self) -> dict[str, Any]:
         import zenoh
 
-        ports = self.emu.start()
+        gv: dict[str, Any] | None = None
+        if self.gv_camera is not None:
+            try:
+                info = self.gv_camera.start()
+            except (OSError, RuntimeError) as e:   # its own stderr (the twin's) says why
+                log.error("twin: the GigE Vision camera did not start: %s", e)
+                raise
+            gv = {"address": info["address"], "device_id": info["device_id"], "gvcp_port": info["gvcp_port"]}
+        ports: dict[str, Any] = dict(self.emu.start())
+        if gv is not None:
+            ports["gv_camera"] = gv
         self._pub = self.session.declare_publisher(self.keys.camera_frame,
                                                    congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -539,4 +597,7 @@ class TwinCell:
         if self._pub is not None:
             self._pub.undeclare()
             self._pub = None
+        if self.gv_camera is not None:
+            final = self.gv_camera.stop(timeout_s=1.0)
+            log.info("twin GigE Vision camera stopped: %s", final)
         self.emu.stop()

@@ -1,0 +1,50 @@
+# The twin as a stock cell: the DX200 emulator serves the High Speed Ethernet Server (HSES, UDP) for
+# commands, positions and jobs, and the renderer's frames go out as a GigE Vision camera that the daemon
+# reads through its GenICam (Aravis) source: the interfaces of a stock DX200 and a FLIR A320, so the twin
+# runs the real-cell code path. `arcloop build PART --cell twin --config config/cells/twin_stock.yaml`;
+# `arcloop cell check --cell twin --config config/cells/twin_stock.yaml`. The twin picks its own free
+# ports and addresses on 127.0.0.1 at run time; the values here are the defaults a real cell would use.
+cell: twin                     # <cell> in every Zenoh key arcloop/<cell>/...
+zenoh:
+  mode: peer
+  listen: ["tcp/127.0.0.1:7447"]   # the daemon listens here; other peers connect
+  connect: []
+  multicast_scouting: false    # isolated cell: no UDP multicast discovery
+controller:
+  kind: twin                   # twin: the supervisor starts the DX200 emulator; dx200: a real controller
+  host: 127.0.0.1
+  command_port: 80
+  ftp_port: 21
+  ftp_user: ftp
+  ftp_password: ""
+  state_host: 127.0.0.1
+  state_port: 11000
+  timeout_s: 5.0
+  protocol: hses               # the High Speed Ethernet Server (a standard DX200 function)
+  hses_port: 10040
+  hses_file_port: 10041
+  state_poll_hz: 200.0         # the daemon polls RB1, RB2 and ST1 positions this often
+urdf: urdf/cell.urdf
+camera:                        # FLIR A320 on the MA1440 flange (docs/flame.md)
+  width: 320                   # sensor pixels, native orientation
+  height: 240
+  # The lab's OpenCV calibration (docs/process.md, camera). The lab's live service used
+  # fx 724.708, fy 722.781, cx 177.986, cy 137.794 without undistortion.
+  fx: 749.40
+  fy: 751.47
+  cx: 159.93
+  cy: 146.52
+  distortion: [-0.666, 21.50, 0.0124, 4.6e-5, -284.7]   # k1 k2 p1 p2 k3; folds at ~205 px from (cx, cy)
+  # Hand-eye X_FC: optical axis along the flange z, image down along the flange x, 80 mm out of
+  # the flange (the URDF's camera link). With the MA1440 at about (0.48, 0.50, -1.24, 0, 1.48, 0) rad
+  # the camera sits 500 mm from the arc, looking 15 deg down at it (docs/flame.md).
+  hand_eye_rotation: [[0, 1, 0], [-1, 0, 0], [0, 0, 1]]
+  hand_eye_translation_mm: [0, 0, 80]
+  source:
+    kind: genicam              # twin | files | device | gstreamer | genicam
+    uri: 127.0.0.1             # the twin's GigE Vision camera (set at run time)
+    pixel_format: Mono16
+    fps: 30.0
+    bit_depth: 16              # raw counts
+    rotation_deg: 0            # the lab's recorded frames were rotated 90
+    timestamp_offset_s: 0.0
