@@ -100,6 +100,18 @@ void Daemon::WatchHses() {
   hses_stalled_ = stalled;
 }
 
+namespace {
+// What cell check and an operator need of the GigE Vision camera: which device, what it streams, gaps.
+nlohmann::json GenicamStatus(const GenicamSource& g) {
+  const GenicamStats st = g.stats();
+  return {{"device", g.device()},       {"connected", g.connected()},     {"info", g.info()},
+          {"last_error", g.last_error()}, {"gaps", st.gaps},              {"reconnects", st.reconnects},
+          {"failed_opens", st.failed_opens}, {"gap_s", st.gap_s},         {"incomplete", st.incomplete},
+          {"wrong_format", st.wrong_format}, {"bad_image", st.bad_image}, {"missed", st.missed},
+          {"clock_offset_s", st.clock_offset_s}};
+}
+}  // namespace
+
 nlohmann::json Daemon::Status() const {
   const double uptime = std::chrono::duration<double>(std::chrono::steady_clock::now() - started_).count();
   return {{"name", "arcloopd"},
@@ -120,6 +132,7 @@ nlohmann::json Daemon::Status() const {
                                                             {"errors", camera_source_->errors()},
                                                             {"gaps", camera_source_->gaps()}}
                                            : nlohmann::json()},
+          {"genicam", genicam_ ? GenicamStatus(*genicam_) : nlohmann::json()},
           {"measurement", monitor_ ? monitor_->Stats() : nlohmann::json()}};
 }
 
@@ -181,7 +194,9 @@ void Daemon::StartMeasurement() {
     ARCLOOP_THROW_UNLESS(depth == options.bit_depth, config_.source, ": camera.source.pixel_format ",
                          genicam.pixel_format, " gives ", depth, "-bit frames but camera.source.bit_depth is ",
                          options.bit_depth, ": every frame would be skipped");
-    camera_source_ = OpenGenicamSource(genicam, monitor_->queue());
+    std::unique_ptr<GenicamSource> source = OpenGenicamSource(genicam, monitor_->queue());
+    genicam_ = source.get();
+    camera_source_ = std::move(source);
   } else {
     camera_source_ = OpenVideoCaptureSource(src.at("uri").get<std::string>(), monitor_->queue());
   }
@@ -246,6 +261,7 @@ void Daemon::TelemetryLoop() {
 void Daemon::Stop() {
   {
     std::lock_guard<std::mutex> lock(stop_mu_);
+    if (stopping_) return;  // the destructor after an explicit Stop()
     stopping_ = true;
   }
   stop_cv_.notify_all();
@@ -254,7 +270,11 @@ void Daemon::Stop() {
   if (hses_poller_) hses_poller_->Stop();
   if (frame_subscription_) frame_subscription_->Undeclare();
   if (camera_source_) camera_source_->Stop();
-  if (monitor_) monitor_->Stop();
+  if (genicam_) Log(LogLevel::kInfo, "camera ", genicam_->device(), " at stop: ", GenicamStatus(*genicam_).dump());
+  if (monitor_) {
+    monitor_->Stop();
+    Log(LogLevel::kInfo, "measurement at stop: ", monitor_->Stats().dump());
+  }
   // Token first, so peers see the daemon go before its services stop answering.
   for (auto it = declarations_.rbegin(); it != declarations_.rend(); ++it) (*it)->Undeclare();
   declarations_.clear();

@@ -116,6 +116,7 @@ GenicamSourceOptions GenicamSourceOptions::FromConfig(const nlohmann::json& sour
   o.roi = get("roi", std::vector<int>());
   o.packet_size = get("packet_size", o.packet_size);
   o.timeout_s = get("timeout_s", o.timeout_s);
+  o.open_timeout_s = get("open_timeout_s", o.open_timeout_s);
   o.packet_socket = get("packet_socket", o.packet_socket);
   o.Validate();
   return o;
@@ -132,6 +133,8 @@ void GenicamSourceOptions::Validate() const {
                        "': ", packet_size, " bytes is out of 0..65535");
   ARCLOOP_THROW_UNLESS(timeout_s > 0 && std::isfinite(timeout_s), "camera.source.timeout_s: camera '", uri,
                        "': must be > 0 s, got ", timeout_s);
+  ARCLOOP_THROW_UNLESS(open_timeout_s >= 0 && std::isfinite(open_timeout_s), "camera.source.open_timeout_s: camera '",
+                       uri, "': must be >= 0 s, got ", open_timeout_s);
   ARCLOOP_THROW_UNLESS(std::isfinite(fps), "camera.source.fps: camera '", uri, "': not finite");
   ARCLOOP_THROW_UNLESS(n_buffers >= 2, "genicam n_buffers must be >= 2, got ", n_buffers);
   ARCLOOP_THROW_UNLESS(reconnect_delay_s >= 0, "genicam reconnect_delay_s must be >= 0, got ", reconnect_delay_s);
@@ -627,7 +630,19 @@ GenicamSource::GenicamSource(const GenicamSourceOptions& options, FrameQueue& qu
     Log(LogLevel::kWarning, "camera '", options.uri, "': not an IPv4 address, so Aravis finds it by GVCP discovery, "
         "which broadcasts on every network interface; give camera.source.uri the camera's address to avoid it");
   std::string error;
-  if (!impl_->Open(&error)) throw std::runtime_error(error);
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(options.open_timeout_s);
+  int attempts = 1;
+  while (!impl_->Open(&error)) {
+    if (std::chrono::steady_clock::now() >= give_up)
+      throw std::runtime_error(attempts > 1 ? error + " (" + std::to_string(attempts) + " attempts in " +
+                                                  std::to_string(options.open_timeout_s) + " s)"
+                                            : error);
+    if (attempts == 1)
+      Log(LogLevel::kInfo, "camera '", options.uri, "': not there yet (", error, "); retrying for ",
+          options.open_timeout_s, " s");
+    std::this_thread::sleep_for(std::chrono::duration<double>(std::max(0.05, options.reconnect_delay_s)));
+    ++attempts;
+  }
   Log(LogLevel::kInfo, "camera ", device(), ": ", info().dump());
   impl_->thread = std::thread([this] { impl_->Run(); });
 }

@@ -63,7 +63,7 @@ inline bool EnterPrivateNetwork() {
     if (fd >= 0) ::close(fd);
   }
   if (!ok) {
-    static int lock = ::open("/tmp/arcloop-gvcp-3956.lock", O_CREAT | O_RDWR | O_CLOEXEC, 0666);
+    static int lock = ::open("/tmp/arcloop-gvcp-127.0.0.1.lock", O_CREAT | O_RDWR | O_CLOEXEC, 0666);
     if (lock >= 0) ::flock(lock, LOCK_EX);
   }
   return ok;

@@ -20,7 +20,7 @@ CLONE_NEWUSER = 0x10000000
 SIOCGIFFLAGS = 0x8913
 SIOCSIFFLAGS = 0x8914
 IFF_UP = 0x1
-LOCK_PATH = "/tmp/arcloop-gvcp-3956.lock"
+LOCK_PATH = "/tmp/arcloop-gvcp-127.0.0.1.lock"
 _lock_fd: int | None = None
 
 

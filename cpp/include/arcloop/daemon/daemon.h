@@ -18,6 +18,7 @@
 #include "arcloop/dx200/dx200_state.h"
 #include "arcloop/daemon/cell_config.h"
 #include "arcloop/daemon/camera_source.h"
+#include "arcloop/daemon/genicam_source.h"
 #include "arcloop/daemon/hses_state_poller.h"
 #include "arcloop/daemon/layer_monitor.h"
 #include "arcloop/daemon/speed_service.h"
@@ -67,6 +68,7 @@ class Daemon {
   std::unique_ptr<LayerMonitor> monitor_;        // before the receivers that feed it
   std::unique_ptr<Declaration> frame_subscription_;
   std::unique_ptr<CameraSource> camera_source_;
+  const GenicamSource* genicam_{nullptr};  // camera_source_ when it is a GigE Vision camera (its status)
   std::unique_ptr<StateReceiver> state_receiver_;
   std::unique_ptr<HsesStatePoller> hses_poller_;
   std::array<Eigen::VectorXd, 3> pulses_per_degree_;  // of the cell model, by Machine

@@ -73,12 +73,14 @@ struct GenicamSourceOptions {
   double timeout_s{1.0};             ///< longest wait for a frame before a gap is counted (s)
   int n_buffers{8};                  ///< stream buffers allocated at each (re)connect
   double reconnect_delay_s{0.5};     ///< wait between two failed re-opens (s)
+  double open_timeout_s{0.0};        ///< the first open retries this long before it fails (s; a camera
+                                     ///< still booting, or the twin's starting beside the daemon)
   double max_clock_drift{2e-4};      ///< fastest rise of the clock offset followed (s/s, 2e-4 = 200 ppm)
   bool packet_socket{false};         ///< true: let Aravis receive on a packet socket (AF_PACKET, needs
                                      ///< CAP_NET_RAW; less CPU) - see "Stream socket" above; false: UDP
 
   /// From the resolved camera.source section (keys uri, pixel_format, fps, roi, packet_size,
-  /// timeout_s). Throws InvalidArgument naming the camera.source key that is wrong.
+  /// timeout_s, open_timeout_s, packet_socket). Throws InvalidArgument naming the camera.source key that is wrong.
   static GenicamSourceOptions FromConfig(const nlohmann::json& source);
   /// Throws InvalidArgument naming the first option out of range.
   void Validate() const;
@@ -141,8 +143,9 @@ class GenicamSource : public CameraSource {
  public:
   GenicamSource(const GenicamSource&) = delete;
   GenicamSource& operator=(const GenicamSource&) = delete;
-  /// Opens the camera (the first open: any failure throws std::runtime_error naming the device
-  /// and what failed; a bad option throws InvalidArgument) and starts the acquisition thread,
+  /// Opens the camera (the first open, retried every reconnect_delay_s for open_timeout_s: the
+  /// last failure throws std::runtime_error naming the device and what failed; a bad option throws
+  /// InvalidArgument) and starts the acquisition thread,
   /// which pushes every frame into `queue`.
   GenicamSource(const GenicamSourceOptions& options, FrameQueue& queue);
   ~GenicamSource() override;

@@ -120,6 +120,19 @@ def check(cell: Any, seconds: float, twin: bool) -> dict[str, Any]:
         cam.update(fps=round(fps, 1), bit_depth=last.get("depth_bits"), width=last.get("width"),
                    height=last.get("height"), expected={"fps": cfg.camera.source.fps, "bit_depth":
                    cfg.camera.source.bit_depth, "width": cfg.camera.width, "height": cfg.camera.height})
+        gv = s1.get("genicam") or None
+        if gv:   # the GigE Vision camera the daemon opened, as Aravis read it back
+            info = gv.get("info") or {}
+            cam.update(device=gv.get("device"), connected=gv.get("connected"), pixel_format=info.get("pixel_format"),
+                       camera_fps=info.get("fps"), packet_size=info.get("packet_size"), gaps=gv.get("gaps"),
+                       reconnects=gv.get("reconnects"), incomplete=gv.get("incomplete"))
+            if not gv.get("connected"):
+                _problem(problems, f"the daemon lost the camera {gv.get('device')} ({gv.get('last_error') or 'no frames'})",
+                         "check the camera's power, cable and address (camera.source.uri).")
+            if info.get("pixel_format") and info["pixel_format"] != cfg.camera.source.pixel_format:
+                _problem(problems, f"the camera streams {info['pixel_format']}, the cell YAML asks "
+                         f"{cfg.camera.source.pixel_format}", "set the camera's pixel format or "
+                         "camera.source.pixel_format.")
         if fps <= 0:
             _problem(problems, "no camera frames reach the daemon",
                      f"check the camera ({cfg.camera.source.kind} {cfg.camera.source.uri!r}) and its cable.")
@@ -161,7 +174,9 @@ def _print_table(report: dict[str, Any]) -> None:
                  ("state rate", f"{c.get('state_rate_hz', 'n/a')} Hz"),
                  ("daemon", ("alive" if d.get("alive") else "NOT alive")
                   + (f", {d.get('version')}, clock {d.get('clock')}" if d.get("alive") else "")),
-                 ("camera", f"{cam.get('source', '?')}: {cam.get('fps', 'n/a')} frames/s, {cam.get('bit_depth')}-bit, "
+                 ("camera", f"{cam.get('source', '?')}"
+                            + (f" {cam['device']}" if cam.get("device") else "")
+                            + f": {cam.get('fps', 'n/a')} frames/s, {cam.get('bit_depth')}-bit, "
                             f"{cam.get('width')}x{cam.get('height')}"),
                  ("clock offset", f"{cam.get('clock_offset_s', 'n/a')} s (last frame - last joint state)")]
     for k, v in rows:

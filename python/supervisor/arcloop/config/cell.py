@@ -82,6 +82,9 @@ class FrameSourceConfig:
                              max=16384)
     timeout_s: float = field(1.0, doc="genicam: wait this long for a frame before counting a gap and reconnecting "
                              "(s).", min=0.01, max=60.0)
+    open_timeout_s: float = field(10.0, doc="genicam: at start the daemon retries opening the camera this long "
+                                  "before it gives up (s; a camera still booting after power-on).", min=0.0,
+                                  max=600.0)
     fps: float = field(30.0, doc="Nominal frame rate (Hz); files are replayed at this rate.", min=0.1, max=1000.0)
     bit_depth: int = field(16, doc="16: raw counts (the A320's radiometric stream); 8: display-scaled grey.",
                            choices=(8, 16))

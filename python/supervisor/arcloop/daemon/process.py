@@ -87,6 +87,12 @@ class DaemonProcess:
         return "".join(self._stderr_lines)
 
     def start(self) -> "DaemonProcess":
+        """Launches the daemon and waits until it is ready (:meth:`launch` then :meth:`wait_ready`)."""
+        return self.launch().wait_ready()
+
+    def launch(self) -> "DaemonProcess":
+        """Starts the process without waiting for it (a peer it needs at start-up, e.g. the twin's
+        camera, can then start beside it); :meth:`wait_ready` waits."""
         cmd = [str(daemon_executable()), "--config", str(self.config), "--log-level", self.log_level,
                *self.extra_args]
         log.debug("starting %s", " ".join(cmd))
@@ -98,6 +104,12 @@ class DaemonProcess:
                                      start_new_session=self.die_with_parent)
         self._reader = threading.Thread(target=self._read_stderr, daemon=True)
         self._reader.start()
+        return self
+
+    def wait_ready(self) -> "DaemonProcess":
+        """Waits up to ready_timeout_s for the daemon's liveliness token; raises DaemonError (with its
+        stderr) if it exits or does not declare it in time."""
+        assert self.proc is not None, "launch() first"
         deadline = time.monotonic() + self.ready_timeout_s
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

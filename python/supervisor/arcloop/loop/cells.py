@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -22,7 +23,7 @@ from arcloop.bus.keys import Keys
 from arcloop.bus.session import open_session
 from arcloop.config import schema
 from arcloop.config.cell import CellConfig, load_cell_config
-from arcloop.daemon.process import DaemonProcess, die_with_parent
+from arcloop.daemon.process import DaemonError, DaemonProcess, die_with_parent
 from arcloop.loop.job_watch import HealthCheck, JobVerdict, watch_job
 from arcloop.loop.sequencer import Paused
 from arcloop.util.atomic import write_bytes as atomic_write_bytes
@@ -213,6 +214,8 @@ class LoopbackTwin:
         self.daemon_proc: DaemonProcess | None = None
         self.twin_proc: subprocess.Popen | None = None
         self._twin_log: Any = None
+        self._genicam = False
+        self._gvcp_lock: Any = None
 
     @classmethod
     def start(cls, run_dir: Path, plan_path: Path, part_state: bytes | None, opts: TwinOptions) -> "LoopbackTwin":
@@ -246,7 +249,8 @@ class LoopbackTwin:
             # The twin's GigE Vision camera answers on 127.0.0.1 (by IP: opening by device id would
             # broadcast discovery); it streams only while a job runs (the controller's clock stands still
             # between jobs), so a long frame wait is not a lost camera here -- the stream watch is.
-            data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0})
+            # The camera is the twin's, started after the daemon: the daemon's first open waits for it.
+            data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0, "open_timeout_s": 30.0})
         data["urdf"] = str(repo_path(base.urdf))
         run.mkdir(parents=True, exist_ok=True)
         daemon_cfg = run / "daemon_cell.yaml"
@@ -260,9 +264,19 @@ class LoopbackTwin:
         client["safety"] = safety
         self.config = schema.from_mapping(CellConfig, client, "<twin cell>")
         self.session = open_session(self.config)
+        genicam = self._genicam = base.camera.source.kind == "genicam"
+        if genicam:   # one twin GigE Vision camera per address (GVCP's port is fixed): taken for the build
+            from arcloop.twin.gv_feed import GvcpLock
+
+            self._gvcp_lock = GvcpLock("127.0.0.1").acquire()
         self.daemon_proc = DaemonProcess(daemon_cfg, self.config.cell, self.session,
-                                         stderr_path=run / "arcloopd.log")
-        self.daemon_proc.start()
+                                         stderr_path=run / "arcloopd.log",
+                                         ready_timeout_s=20.0 + (30.0 if genicam else 0.0))
+        self.daemon_proc.launch()
+        if not genicam:
+            self.daemon_proc.wait_ready()
+        else:   # the daemon waits for the twin's camera: the twin starts once the daemon's router listens
+            self._wait_listening(port, 20.0)
         cmd = [sys.executable, "-m", "arcloop", "twin", "--log-level", "warning", "--config", str(daemon_cfg), "run",
                "--plan", str(plan_path), "--connect", f"tcp/127.0.0.1:{port}", "--state-to", f"127.0.0.1:{udp}",
                "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed)]
@@ -286,6 +300,8 @@ class LoopbackTwin:
         if not line:
             raise RuntimeError(f"the twin cell did not start (see {run / 'twin.log'})")
         ready = json.loads(line)
+        if genicam:
+            self.daemon_proc.wait_ready()
         if hses:   # the stock cell's interfaces: commands, state and jobs over HSES
             from arcloop.dx200.hses_client import HsesClient
 
@@ -297,6 +313,24 @@ class LoopbackTwin:
         self.controller = ControllerLink(self.client, self.config.safety.poll_s)
         self.twin = TwinLink(self.session, Keys(self.config.cell))
 
+    def _wait_listening(self, port: int, timeout_s: float) -> None:
+        """Until the daemon's Zenoh router accepts TCP on 127.0.0.1:``port`` (DaemonError if it exits
+        or does not within ``timeout_s``)."""
+        import socket
+
+        assert self.daemon_proc is not None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not self.daemon_proc.alive():
+                self.daemon_proc.wait_ready()   # raises with the daemon's stderr
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+                return
+            except OSError:
+                time.sleep(0.05)
+        raise DaemonError(f"arcloopd did not listen on tcp/127.0.0.1:{port} within {timeout_s:.0f} s "
+                          f"(its log: {self.daemon_proc.stderr_path})")
+
     def close(self) -> None:
         """Stops what was started, in reverse order; safe to call twice and after a failed start."""
         try:
@@ -305,6 +339,10 @@ class LoopbackTwin:
         except Exception:
             pass
         self.client = None
+        if self._genicam and self.daemon_proc is not None:
+            # The daemon first, while its camera still answers: Aravis releases a GigE Vision camera by
+            # a GVCP write, which against a camera already gone retries for seconds.
+            self.daemon_proc.stop()
         if self.twin_proc is not None and self.twin_proc.poll() is None:
             self.twin_proc.terminate()
             try:
@@ -319,6 +357,9 @@ class LoopbackTwin:
         if self.session is not None:
             self.session.close()
             self.session = None
+        if self._gvcp_lock is not None:
+            self._gvcp_lock.release()
+            self._gvcp_lock = None
 
 
 def pending_faults(faults: list[str], fired_file: Path) -> list[str]:

@@ -41,6 +41,58 @@ class GvCameraError(RuntimeError):
     """The twin's GigE Vision camera did not start, or its program misbehaved."""
 
 
+def gvcp_lock_path(address: str) -> Path:
+    """The machine-wide lock file of one loopback address's GVCP port (the tests' and benches' too)."""
+    return Path("/tmp") / f"arcloop-gvcp-{address}.lock"
+
+
+class GvcpLock:
+    """Holds ``address``:3956 for one twin at a time: two twin GigE Vision cameras cannot share the port
+    (GigE Vision fixes it), so a second twin build with a genicam camera waits for the first, up to
+    ``timeout_s``, then fails with what to do. A flock: released when the holder exits, even killed."""
+
+    def __init__(self, address: str = "127.0.0.1", timeout_s: float = 120.0) -> None:
+        self.path = gvcp_lock_path(address)
+        self.address, self.timeout_s = address, timeout_s
+        self._fd: int | None = None
+
+    def acquire(self) -> "GvcpLock":
+        import fcntl
+
+        fd = os.open(self.path, os.O_CREAT | os.O_RDWR | os.O_CLOEXEC, 0o666)
+        deadline = time.monotonic() + self.timeout_s
+        waited = False
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    os.close(fd)
+                    raise GvCameraError(f"another twin's GigE Vision camera holds {self.address}:{GVCP_PORT} "
+                                        f"(lock {self.path}) for more than {self.timeout_s:.0f} s: let that "
+                                        f"build finish, or run this one with a twin camera over Zenoh "
+                                        f"(camera.source.kind twin)")
+                if not waited:
+                    log.warning("waiting for another twin's GigE Vision camera on %s:%d (lock %s)",
+                                self.address, GVCP_PORT, self.path)
+                    waited = True
+                time.sleep(0.2)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)   # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> "GvcpLock":
+        return self.acquire()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
+
+
 def gv_camera_executable() -> Path:
     """arcloop-gv-camera: $ARCLOOP_GV_CAMERA, else the venv's bin/, else the build tree's, else PATH."""
     env = os.environ.get("ARCLOOP_GV_CAMERA")
