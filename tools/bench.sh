@@ -19,3 +19,9 @@ echo "== Speed-profile optimizer vs NLopt, SciPy L-BFGS-B, OSQP (bench/speed_opt
 PYTHONPATH=python/supervisor $PY bench/speed_optimizer_bench.py
 echo "== Twin renderer and plant (bench/twin_bench.py)"
 $PY bench/twin_bench.py
+echo "== HSES codec and client vs yrcom (bench/hses_bench.py)"
+$PY bench/hses_bench.py
+echo "== The daemon's HSES position poll vs the MotoPlus UDP stream (bench/hses_poll_bench.py)"
+$PY bench/hses_poll_bench.py --build build
+echo "== Daemon CPU per frame, GenICam (Aravis) path vs the same pipeline fed from memory (build/genicam_frame_bench)"
+build/genicam_frame_bench

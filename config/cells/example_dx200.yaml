@@ -1,8 +1,6 @@
 # A real cell: copy this file, fill in your addresses, then `arcloop cell check --cell THIS.yaml`
 # (docs/real-cell.md walks through it). Every key: `arcloop config schema`; units in the key names.
-# The stock interfaces below (protocol: hses, camera kind: genicam) need the daemon's HSES poller and
-# GenICam source, still on the branch wip/issue13-stock-cell (docs/real-cell.md, "Status"); with the
-# daemon on main use protocol: ethernet and a files/device/gstreamer camera source.
+# The stock interfaces: HSES for commands, jobs and the daemon's position poll; the A320 through Aravis.
 cell: lab1                       # <cell> in every Zenoh key arcloop/<cell>/...; one name per cell
 zenoh:
   # The daemon (arcloopd, on the cell PC) listens here; the supervisor and viewers connect.

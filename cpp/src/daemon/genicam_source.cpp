@@ -4,12 +4,15 @@
 #include <netinet/in.h>
 #include <poll.h>
 #include <pthread.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
+#include <sys/syscall.h>
 #include <unistd.h>
 
 #include <arv.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -118,6 +121,8 @@ GenicamSourceOptions GenicamSourceOptions::FromConfig(const nlohmann::json& sour
   o.timeout_s = get("timeout_s", o.timeout_s);
   o.open_timeout_s = get("open_timeout_s", o.open_timeout_s);
   o.packet_socket = get("packet_socket", o.packet_socket);
+  o.n_buffers = get("n_buffers", o.n_buffers);
+  o.stream_nice = get("stream_nice", o.stream_nice);
   o.Validate();
   return o;
 }
@@ -136,7 +141,10 @@ void GenicamSourceOptions::Validate() const {
   ARCLOOP_THROW_UNLESS(open_timeout_s >= 0 && std::isfinite(open_timeout_s), "camera.source.open_timeout_s: camera '",
                        uri, "': must be >= 0 s, got ", open_timeout_s);
   ARCLOOP_THROW_UNLESS(std::isfinite(fps), "camera.source.fps: camera '", uri, "': not finite");
-  ARCLOOP_THROW_UNLESS(n_buffers >= 2, "genicam n_buffers must be >= 2, got ", n_buffers);
+  ARCLOOP_THROW_UNLESS(stream_nice >= -20 && stream_nice <= 19, "camera.source.stream_nice: camera '", uri,
+                       "': must be in -20..19, got ", stream_nice);
+  ARCLOOP_THROW_UNLESS(n_buffers >= 2 && n_buffers <= 1024, "camera.source.n_buffers: camera '", uri,
+                       "': must be in 2..1024, got ", n_buffers);
   ARCLOOP_THROW_UNLESS(reconnect_delay_s >= 0, "genicam reconnect_delay_s must be >= 0, got ", reconnect_delay_s);
   ARCLOOP_THROW_UNLESS(max_clock_drift >= 0 && max_clock_drift < 0.01, "genicam max_clock_drift must be in [0, 0.01), got ",
                        max_clock_drift);
@@ -277,6 +285,23 @@ struct GenicamSource::Impl {
 
   static void OnControlLost(ArvDevice* /*device*/, gpointer self) {
     static_cast<Impl*>(self)->control_lost.store(true);
+  }
+
+  // Aravis's stream thread (the one that reads the camera's packets from the socket) starts: raise
+  // its priority (options.stream_nice). Starved for longer than its socket buffer lasts (at most
+  // net.core.rmem_max bytes of frames), it loses whole frames; the kernel counts them as UDP
+  // RcvbufErrors. Needs CAP_SYS_NICE (or an RLIMIT_NICE that allows it): otherwise the thread keeps
+  // the process's priority and stream_priority says so.
+  std::atomic<int> stream_priority_errno{-1};  // -1: not yet started, 0: raised, else the errno
+  static void OnStreamEvent(void* self, ArvStreamCallbackType type, ArvBuffer* /*buffer*/) {
+    if (type != ARV_STREAM_CALLBACK_TYPE_INIT) return;
+    Impl* impl = static_cast<Impl*>(self);
+    if (impl->options.stream_nice == 0) {
+      impl->stream_priority_errno.store(0);
+      return;
+    }
+    const int rc = ::setpriority(PRIO_PROCESS, static_cast<id_t>(::syscall(SYS_gettid)), impl->options.stream_nice);
+    impl->stream_priority_errno.store(rc == 0 ? 0 : errno);
   }
 
   // Opens and configures the camera and starts the acquisition. False with *error naming the
@@ -424,7 +449,7 @@ bool GenicamSource::Impl::Open(std::string* error) {
 
   if (!options.packet_socket && arv_camera_is_gv_device(camera))
     arv_camera_gv_set_stream_options(camera, ARV_GV_STREAM_OPTION_PACKET_SOCKET_DISABLED);
-  stream = arv_camera_create_stream(camera, nullptr, nullptr, &err);
+  stream = arv_camera_create_stream(camera, &Impl::OnStreamEvent, this, &err);
   if (stream == nullptr) return fail("cannot create the stream: " + TakeMessage(err));
   if (ARV_IS_GV_STREAM(stream)) {
     // Room for every buffer's frame in the socket (Aravis's "auto" gives one frame's): without a
@@ -681,8 +706,15 @@ GenicamStats GenicamSource::stats() const {
 std::string GenicamSource::device() const { return impl_->Name(); }
 
 nlohmann::json GenicamSource::info() const {
-  std::lock_guard<std::mutex> lock(impl_->text_mu);
-  return impl_->stream_info;
+  nlohmann::json j;
+  {
+    std::lock_guard<std::mutex> lock(impl_->text_mu);
+    j = impl_->stream_info;
+  }
+  const int e = impl_->stream_priority_errno.load();
+  j["stream_nice"] = impl_->options.stream_nice;
+  j["stream_priority"] = e < 0 ? std::string("not started") : e == 0 ? std::string("ok") : std::string(std::strerror(e));
+  return j;
 }
 
 std::string GenicamSource::last_error() const {

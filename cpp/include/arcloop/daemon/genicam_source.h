@@ -71,8 +71,10 @@ struct GenicamSourceOptions {
   std::vector<int> roi;              ///< [x, y, width, height] (px) or empty = the full sensor
   int packet_size{0};                ///< GVSP packet size (bytes); 0 = negotiated by Aravis
   double timeout_s{1.0};             ///< longest wait for a frame before a gap is counted (s)
-  int n_buffers{8};                  ///< stream buffers allocated at each (re)connect
+  int n_buffers{8};                  ///< stream buffers allocated at each (re)connect (camera.source.n_buffers)
   double reconnect_delay_s{0.5};     ///< wait between two failed re-opens (s)
+  int stream_nice{-10};              ///< nice level of Aravis's packet-receiving thread (-20..19; 0 = as
+                                     ///< the process); needs CAP_SYS_NICE, else it stays (info()"stream_priority")
   double open_timeout_s{0.0};        ///< the first open retries this long before it fails (s; a camera
                                      ///< still booting, or the twin's starting beside the daemon)
   double max_clock_drift{2e-4};      ///< fastest rise of the clock offset followed (s/s, 2e-4 = 200 ppm)

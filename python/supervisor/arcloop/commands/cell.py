@@ -33,6 +33,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c = sub.add_parser("check", help="commission a cell without welding: controller, daemon, state stream, camera")
     c.add_argument("--cell", default="twin", help="twin (start the twin, with --config as its cell YAML) or a "
                                                  "cell YAML (a real cell and its running daemon); default: twin")
+    # SUPPRESS: without it, given or not, this default would override `arcloop cell --config X check`
+    c.add_argument("--config", default=argparse.SUPPRESS, metavar="CELL.yaml",
+                   help="with --cell twin: the twin's cell YAML (e.g. config/cells/twin_stock.yaml); "
+                        "default: config/cell.yaml")
     c.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     c.add_argument("--seconds", type=float, default=2.0, help="how long the rates are measured (s; default 2)")
 

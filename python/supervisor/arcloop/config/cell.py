@@ -82,6 +82,12 @@ class FrameSourceConfig:
                              max=16384)
     timeout_s: float = field(1.0, doc="genicam: wait this long for a frame before counting a gap and reconnecting "
                              "(s).", min=0.01, max=60.0)
+    n_buffers: int = field(8, doc="genicam: frame buffers the daemon gives the camera's stream (and its socket "
+                           "buffer, up to net.core.rmem_max): how many frame periods the daemon may be late "
+                           "before frames are lost.", min=2, max=1024)
+    stream_nice: int = field(-10, doc="genicam: nice level of the thread that receives the camera's packets "
+                             "(-20..19, 0: the process's); raising it needs CAP_SYS_NICE, else it is reported and "
+                             "left.", min=-20, max=19)
     open_timeout_s: float = field(10.0, doc="genicam: at start the daemon retries opening the camera this long "
                                   "before it gives up (s; a camera still booting after power-on).", min=0.0,
                                   max=600.0)

@@ -10,6 +10,7 @@ running daemon (cell YAML).
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 import time
@@ -250,7 +251,16 @@ class LoopbackTwin:
             # broadcast discovery); it streams only while a job runs (the controller's clock stands still
             # between jobs), so a long frame wait is not a lost camera here -- the stream watch is.
             # The camera is the twin's, started after the daemon: the daemon's first open waits for it.
-            data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0, "open_timeout_s": 30.0})
+            # Its frames come time_scale x faster than a real camera's: as many more stream buffers give the
+            # daemon the same slack in frame periods as on a cell (8 buffers at 30 fps: 267 ms).
+            n_buffers = int(min(1024, max(base.camera.source.n_buffers,
+                                          math.ceil(base.camera.source.n_buffers * opts.time_scale))))
+            # The loopback is a jumbo link (MTU 65536): 8192-byte packets, as on a camera NIC with jumbo frames,
+            # are 19 datagrams a frame instead of 110, which a receive thread starved on a loaded host loses
+            # far less often (docs/benchmarks.md, GenICam frame path).
+            packet = base.camera.source.packet_size or 8192
+            data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0, "open_timeout_s": 30.0,
+                                             "n_buffers": n_buffers, "packet_size": packet})
         data["urdf"] = str(repo_path(base.urdf))
         run.mkdir(parents=True, exist_ok=True)
         daemon_cfg = run / "daemon_cell.yaml"

@@ -599,5 +599,9 @@ class TwinCell:
             self._pub = None
         if self.gv_camera is not None:
             final = self.gv_camera.stop(timeout_s=1.0)
-            log.info("twin GigE Vision camera stopped: %s", final)
+            st = self.gv_camera.status()
+            lost = sum(st.get("not_sent", {}).values()) if isinstance(st.get("not_sent"), dict) else 0
+            # what the twin could not stream is a warning (the daemon sees it as missing frames)
+            (log.warning if lost or final.get("frames_rejected") else log.info)(
+                "twin GigE Vision camera stopped: %s; feed %s", final, st)
         self.emu.stop()
