@@ -508,6 +508,76 @@ TEST_F(GenicamSourceTest, GvcpProbeAnswersOnlyWhenACameraIsThere) {
   }
 }
 
+TEST_F(GenicamSourceTest, TheFirstOpenWaitsOpenTimeoutForACameraThatIsStillStarting) {
+  // No camera yet: with open_timeout_s the open retries, and succeeds once the camera answers.
+  GenicamSourceOptions o = Options();
+  o.open_timeout_s = 20.0;
+  // The open on another thread; the camera from this one (its PR_SET_PDEATHSIG fires when the thread
+  // that started it ends).
+  const double t0 = SteadySeconds();
+  std::unique_ptr<GenicamSource> source;
+  std::string error;
+  std::thread opener([&] {
+    try {
+      source = OpenGenicamSource(o, queue_);
+    } catch (const std::exception& e) {
+      error = e.what();
+    }
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  EXPECT_TRUE(camera_.Start(serial_));
+  opener.join();
+  EXPECT_EQ(error, "");
+  ASSERT_NE(source, nullptr);
+  EXPECT_GE(SteadySeconds() - t0, 1.4);                 // it did wait for the camera
+  EXPECT_NE(source->device().find(serial_), std::string::npos) << source->device();
+  EXPECT_EQ(Collect(queue_, 3, 10.0).size(), 3u);
+  // Aravis's packet thread got the asked priority, or says why not (no CAP_SYS_NICE).
+  const std::string priority = source->info().at("stream_priority").get<std::string>();
+  EXPECT_NE(priority, "not started");
+  if (::geteuid() == 0) {
+    EXPECT_EQ(priority, "ok");
+  }
+  source->Stop();
+}
+
+TEST_F(GenicamSourceTest, TheFirstOpenGivesUpAfterOpenTimeoutNamingTheCameraAndTheAttempts) {
+  GenicamSourceOptions o = Options();
+  o.open_timeout_s = 1.0;
+  const double t0 = SteadySeconds();
+  try {
+    OpenGenicamSource(o, queue_);
+    FAIL() << "opened a camera that is not there";
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("127.0.0.1"), std::string::npos) << what;
+    EXPECT_NE(what.find("attempts in"), std::string::npos) << what;
+  }
+  const double waited = SteadySeconds() - t0;
+  EXPECT_GE(waited, 1.0);
+  EXPECT_LT(waited, 15.0);
+}
+
+TEST(GenicamSourceOptions, BuffersPriorityAndOpenTimeoutFromTheCellConfig) {
+  const nlohmann::json src = {{"uri", "192.168.10.20"}, {"n_buffers", 64}, {"stream_nice", -5},
+                              {"open_timeout_s", 12.5}};
+  const GenicamSourceOptions o = GenicamSourceOptions::FromConfig(src);
+  EXPECT_EQ(o.n_buffers, 64);
+  EXPECT_EQ(o.stream_nice, -5);
+  EXPECT_DOUBLE_EQ(o.open_timeout_s, 12.5);
+  for (const auto& [key, value] : std::vector<std::pair<std::string, nlohmann::json>>{
+           {"n_buffers", 1}, {"n_buffers", 5000}, {"stream_nice", -21}, {"stream_nice", 20}, {"open_timeout_s", -1.0}}) {
+    nlohmann::json bad = src;
+    bad[key] = value;
+    try {
+      GenicamSourceOptions::FromConfig(bad);
+      ADD_FAILURE() << key << " = " << value.dump() << " accepted";
+    } catch (const InvalidArgument& e) {
+      EXPECT_NE(std::string(e.what()).find("camera.source." + key), std::string::npos) << e.what();
+    }
+  }
+}
+
 // ---- CameraClockMapper on synthetic clocks --------------------------------------------
 
 // A camera clock with offset and drift against the host, frames with random transport latency

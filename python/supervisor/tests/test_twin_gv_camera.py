@@ -108,3 +108,19 @@ def test_the_camera_address_and_link_rate_of_the_twin():
     assert gv_link_mbps(320, 240, 30.0, 1.0) == 1000.0         # a GigE link
     # 600 frames/s of 320 x 240 x 2 bytes need ~774 Mbit/s: twice that
     assert gv_link_mbps(320, 240, 30.0, 20.0) == pytest.approx(1548.288)
+
+
+def test_one_twin_camera_per_address_a_second_build_waits_then_names_the_lock():
+    # A lock of its own address (no build uses 127.0.0.99), so this test never waits on a real twin.
+    from arcloop.twin.gv_feed import GvCameraError, GvcpLock
+
+    first = GvcpLock("127.0.0.99").acquire()
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(GvCameraError, match=r"127\.0\.0\.99:3956.*arcloop-gvcp-127\.0\.0\.99\.lock"):
+            GvcpLock("127.0.0.99", timeout_s=0.5).acquire()
+        assert time.monotonic() - t0 >= 0.5                  # it waited before giving up
+    finally:
+        first.release()
+    with GvcpLock("127.0.0.99", timeout_s=0.5):               # released: taken at once
+        pass

@@ -518,9 +518,10 @@ class TwinCell:
                             # A camera's clock runs at the host's rate: the GigE Vision frame carries the
                             # host time it was rendered at, when the emulator stands at the frame's
                             # instant (the gate), which is what the daemon's HSES poll reads at that time.
-                            # Never blocks; counts what it cannot send.
+                            # Waits for room (the emulator stands still meanwhile, as for the Zenoh
+                            # publication's BLOCK); counts what it could not send within 2 s.
                             self.gv_camera.send(encode_frame(frame.pixels, time.monotonic_ns(), frame.index,
-                                                             frame.job_line, frame.layer, frame.flags))
+                                                             frame.job_line, frame.layer, frame.flags), wait_s=2.0)
                         self._pub.put(msg)
                         self.frames_sent += 1
                     else:
@@ -602,6 +603,8 @@ class TwinCell:
             st = self.gv_camera.status()
             lost = sum(st.get("not_sent", {}).values()) if isinstance(st.get("not_sent"), dict) else 0
             # what the twin could not stream is a warning (the daemon sees it as missing frames)
-            (log.warning if lost or final.get("frames_rejected") else log.info)(
+            unsent = lost + int(final.get("frames_rejected", 0)) + int(final.get("send_errors", 0)) + \
+                int(final.get("not_loopback", 0)) + int(final.get("frames_without_client", 0))
+            (log.warning if unsent else log.info)(
                 "twin GigE Vision camera stopped: %s; feed %s", final, st)
         self.emu.stop()

@@ -8,9 +8,9 @@ source) opens it by IP address, ``127.0.0.1`` -- never by device id: Aravis find
 broadcast discovery on every interface, and the camera does not answer broadcasts.
 
 :class:`GvCameraFeed` owns the process: :meth:`start` runs it (``$ARCLOOP_GV_CAMERA`` or the build
-tree's ``build/arcloop-gv-camera``) and waits for its ready line; :meth:`send` queues one frame message
-without blocking (a writer thread feeds the pipe; a full queue drops the frame and counts it, as a
-camera that cannot keep up); :meth:`stop` closes the pipe, so the program streams what it has, reports
+tree's ``build/arcloop-gv-camera``) and waits for its ready line; :meth:`send` queues one frame message,
+waiting a bounded time for room (a writer thread feeds the pipe; a queue still full drops the frame and
+counts it); :meth:`stop` closes the pipe, so the program streams what it has, reports
 its counters and exits; :meth:`status` says what was sent, what was not and what the camera reports.
 
 The program's stdout is one JSON object per line (``ready``, ``event: stream``, ``event: stats``,
@@ -223,20 +223,24 @@ class GvCameraFeed:
         self.stop()
 
     # ---- frames -----------------------------------------------------------------------------------
-    def send(self, message: bytes) -> bool:
+    def send(self, message: bytes, wait_s: float = 0.0) -> bool:
         """Queues one camera-frame message (:func:`arcloop.bus.frames.encode_frame`, the bytes the Zenoh
-        publication sends) without blocking; False (and counted in ``not_sent``) if it is not queued."""
+        publication sends), waiting up to ``wait_s`` for room; False (and counted in ``not_sent``) if it
+        is not queued. The twin waits (its clock stands still meanwhile): a real camera does not lose a
+        frame because the host that simulates it is busy."""
         with self._lock:
             if self._closing or self._proc is None or self._writer is None:
                 self.not_sent["stopped"] += 1
                 return False
-            try:
-                self._queue.put_nowait(message)
-            except queue.Full:
+        try:
+            self._queue.put(message, timeout=wait_s) if wait_s > 0 else self._queue.put_nowait(message)
+        except queue.Full:
+            with self._lock:
                 self.not_sent["queue_full"] += 1
-                return False
+            return False
+        with self._lock:
             self.frames_queued += 1
-            return True
+        return True
 
     # ---- what it says -----------------------------------------------------------------------------
     @property
