@@ -36,6 +36,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true",
                    help="run the same jobs with the arc off (commissioning: motion, camera, the whole loop; "
                         "nothing is welded)")
+    live = p.add_argument_group("live view and recording (docs/operator.md; default: the cell config's live section)")
+    live.add_argument("--live-port", type=int, default=None, metavar="PORT",
+                      help="serve the build to the Foxglove app on ws://HOST:PORT (0: a free port, printed)")
+    live.add_argument("--live-host", default=None, metavar="HOST", help="the address the live server binds to")
+    live.add_argument("--no-live", action="store_true", help="no live server (DIR/build.mcap is still recorded)")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object (the outcome) on stdout")
     p.add_argument("--reweld-aborted", action="store_true",
                    help="with --resume on a real cell: weld a layer whose job was aborted again from its start "
                         "(only after inspecting the part; the twin re-welds without asking)")
@@ -46,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
 
     from arcloop.cli import DEFAULT_CELL_CONFIG
 
+    from arcloop.live.session import LiveOptions
     from arcloop.loop.build import Build, BuildOptions
     from arcloop.loop.cells import TwinOptions
     from arcloop.loop.sequencer import Paused
@@ -53,6 +60,11 @@ def run(args: argparse.Namespace) -> int:
 
     from arcloop.twin.faults import parse_fault
 
+    if args.live_port is not None and not 0 <= args.live_port <= 65535:
+        print(f"arcloop build: error: --live-port: expected 0..65535, got {args.live_port}", file=sys.stderr)
+        return 2
+    live = LiveOptions(enabled=False if args.no_live else (True if args.live_port is not None else None),
+                       host=args.live_host, port=args.live_port)
     try:
         faults = [str(parse_fault(f)) for f in args.twin_fault]
     except ValueError as e:
@@ -63,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             print("arcloop build: error: --twin-fault and --dry-run are set when a build starts, not on --resume",
                   file=sys.stderr)
             return 2
-        opts = BuildOptions(part="", out=Path(args.resume), reweld_aborted=args.reweld_aborted)
+        opts = BuildOptions(part="", out=Path(args.resume), reweld_aborted=args.reweld_aborted, live=live)
     else:
         if faults and args.cell != "twin":
             print("arcloop build: error: --twin-fault needs --cell twin", file=sys.stderr)
@@ -80,9 +92,9 @@ def run(args: argparse.Namespace) -> int:
                             twin=TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
                                              config=args.config if args.config != DEFAULT_CELL_CONFIG else None,
                                              faults=faults),
-                            dry_run=args.dry_run, reweld_aborted=args.reweld_aborted)
+                            dry_run=args.dry_run, reweld_aborted=args.reweld_aborted, live=live)
     try:
-        return Build(opts, resume=bool(args.resume)).run()
+        return Build(opts, resume=bool(args.resume), json_output=args.json).run()
     except StoreError as e:
         print(f"arcloop build: error: {e}", file=sys.stderr)
         return 2

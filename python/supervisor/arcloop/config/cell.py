@@ -164,6 +164,20 @@ class SafetyConfig:
 
 
 @dataclass
+class LiveConfig:
+    """The operator's view of a build (docs/operator.md): a Foxglove WebSocket server and the MCAP recording."""
+
+    enabled: bool = field(True, doc="Serve the build live on host:port (arcloop build --no-live turns it off).")
+    host: str = field("127.0.0.1", doc="Address the live server binds to (0.0.0.0: every interface).")
+    port: int = field(8765, doc="TCP port of the live server (Foxglove WebSocket); 0: a free port, printed.",
+                      min=0, max=65535)
+    frame_every: int = field(1, doc="Live view: send every Nth IR camera frame.", min=1, max=1000)
+    record_frame_every: int = field(30, doc="Recording DIR/build.mcap: keep every Nth IR camera frame (30: one a "
+                                    "second at 30 fps, about 80 kB each); 0: no frames.",
+                                    min=0, max=100000)
+
+
+@dataclass
 class CellConfig:
     cell: str = field("twin", doc="Cell name: the <cell> in every Zenoh key arcloop/<cell>/...")
     zenoh: ZenohConfig = field(default_factory=ZenohConfig, doc="Zenoh session.")
@@ -173,6 +187,7 @@ class CellConfig:
                                  "hand-eye on the MA1440 flange, frame source.")
     safety: SafetyConfig = field(default_factory=SafetyConfig, doc="Stand-off limits and stream watch: when the "
                                  "supervisor stops the robot.")
+    live: LiveConfig = field(default_factory=LiveConfig, doc="Live view (Foxglove WebSocket) and recording (MCAP).")
 
     def validate(self) -> None:
         from arcloop import core  # the key builder owns the rule: a cell name is one key chunk

@@ -21,15 +21,17 @@ from arcloop.bus.keys import Keys
 from arcloop.config import schema
 from arcloop.config.process import ProcessConfig, load_process
 from arcloop.daemon.link import DaemonLink
+from arcloop.live.session import LiveOptions, LiveSession, build_info, layer_view
 from arcloop.loop.cells import Cell, TwinOptions, open_cell
 from arcloop.inform.writer import WriterConfig
 from arcloop.loop.interpass import IrInterpass
 from arcloop.loop.layers import PlanJobWriter, PlanLayers
 from arcloop.loop.report import write_report
-from arcloop.loop.sequencer import LayerOutcome, Paused, ProgressBar, Sequencer
+from arcloop.loop.sequencer import LayerOutcome, Paused, Sequencer
 from arcloop.loop.settings import LoopSettings
 from arcloop.loop.store import BuildStore
 from arcloop.plan.plan import Plan
+from arcloop.util.console import LayerProgress
 from arcloop.util.paths import CONFIG_DIR, repo_path
 
 log = logging.getLogger("arcloop.build")
@@ -53,6 +55,8 @@ class BuildOptions:
     twin: TwinOptions = field(default_factory=TwinOptions)
     dry_run: bool = False         #: the jobs run with the arc off (commissioning); kept by a resume
     reweld_aborted: bool = False  #: this invocation only: weld an aborted layer again on a real cell
+    #: this invocation only: the live view and recording (arcloop.live; the cell config's ``live`` section)
+    live: LiveOptions = field(default_factory=LiveOptions)
 
     def to_dict(self) -> dict[str, Any]:
         return {"part": str(self.part), "cell": self.cell, "model": self.model, "layers": self.layers,
@@ -71,9 +75,13 @@ class Prepared:
 
 
 class Build:
-    def __init__(self, opts: BuildOptions, resume: bool) -> None:
+    def __init__(self, opts: BuildOptions, resume: bool, json_output: bool = False) -> None:
         self.opts = opts
         self.resume = resume
+        self.json_output = json_output   #: the outcome as one JSON object, no progress display
+        self.live: LiveSession | None = None
+        #: the last live view statistics (set when the live session closes)
+        self.live_stats: dict[str, Any] | None = None
 
     # ---- 1. prepare ----------------------------------------------------------------------
     def prepare(self) -> Prepared:
@@ -134,19 +142,28 @@ class Build:
         decls.append(status_pub)
         daemon = DaemonLink(cell.session, keys)
         t_start = time.monotonic()
+        bar: LayerProgress | None = None
         try:
             if not daemon.wait_alive(20.0):
                 raise Paused(f"no daemon on {keys.daemon_alive}: start arcloopd for cell {cell.config.cell}")
             model = core.CellModel.from_urdf_file(str(repo_path(cell.config.urdf)))
             layers = PlanLayers(p.plan, p.store, core, model, p.store.planned_layers())
-            bar = ProgressBar(layers.layers)
+            bar = LayerProgress(layers.layers, force_plain=self.json_output)
+            if self.live is not None:
+                self.live.observer.build_started(build_info(p.plan, p.plan.part_name, p.settings.mode, layers.layers,
+                                                            self.opts.out))
+                self.live.attach(cell.session, keys)
 
             def progress(outcome: LayerOutcome, end: int) -> None:
                 bar(outcome, end)
-                status_pub.put(json.dumps({"layer": outcome.layer, "planned_layers": layers.layers,
-                                           "rmse_mm": outcome.rmse_mm, "missing_segments": outcome.missing,
-                                           "layer_wall_s": outcome.wall_s, "eta_s": bar.eta_s,
-                                           "mode": p.settings.mode}))
+                status = {"layer": outcome.layer, "planned_layers": layers.layers, "rmse_mm": outcome.rmse_mm,
+                          "missing_segments": outcome.missing, "layer_wall_s": outcome.wall_s, "eta_s": bar.eta_s,
+                          "mode": p.settings.mode}
+                status_pub.put(json.dumps(status))
+                if self.live is not None:   # queued: returns at once, never raises
+                    self.live.observer.layer_done(layer_view(p.store, outcome.layer, outcome.rmse_mm,
+                                                             outcome.missing))
+                    self.live.observer.status(status)
 
             def after_layer(i: int) -> None:
                 if bool(p.plan.is_base[i]) and not self.opts.dry_run:
@@ -170,6 +187,8 @@ class Build:
                     log.warning("servo off after the build: %s", e)
             return outcome
         finally:
+            if bar is not None:
+                bar.close()
             self._record_statistics(p.store, daemon, cell, time.monotonic() - t_start)
             daemon.close()
             for d in decls:
@@ -200,10 +219,17 @@ class Build:
     def finish(self, p: Prepared, outcome: str) -> int:
         summary = write_report(self.opts.out)
         p.store.close()
-        print(json.dumps({"outcome": outcome, "out": str(self.opts.out), "layers": summary["completed_layers"],
-                          "planned_layers": summary["planned_layers"], "final_rmse_mm": summary["final_rmse_mm"],
-                          "max_rmse_mm": summary["max_rmse_mm"], "jobs_sent": summary["jobs_sent"],
-                          "speedup_over_real_time": summary.get("speedup_over_real_time")}))
+        result = {"outcome": outcome, "out": str(self.opts.out), "layers": summary["completed_layers"],
+                  "planned_layers": summary["planned_layers"], "final_rmse_mm": summary["final_rmse_mm"],
+                  "max_rmse_mm": summary["max_rmse_mm"], "jobs_sent": summary["jobs_sent"],
+                  "speedup_over_real_time": summary.get("speedup_over_real_time"),
+                  "recording": (self.live_stats or {}).get("recording")}
+        if self.json_output:
+            print(json.dumps(result))
+        else:
+            from arcloop.util.console import print_summary
+
+            print_summary(f"build {outcome}", result)
         return 0 if outcome in ("complete", "stopped") else 1
 
     def paused(self, p: Prepared, why: Paused) -> int:
@@ -215,19 +241,42 @@ class Build:
         p.store.close()
         return 3
 
+    # ---- the live view and the recording (arcloop.live) --------------------------------------
+    def start_live(self, p: Prepared, cell: Cell) -> None:
+        """The live server and DIR/build.mcap, fed the store's events from here on."""
+        self.live = LiveSession.start(self.opts.out, cell.config.live, self.opts.live, name=f"arcloop {cell.config.cell}")
+        p.store.on_event = self.live.observer.event
+
+    def stop_live(self, p: Prepared, outcome: str) -> None:
+        if self.live is None:
+            return
+        self.live.observer.build_finished(outcome)
+        p.store.on_event = None
+        self.live_stats = self.live.close()
+        self.live = None
+        log.info("live view: %s", json.dumps(self.live_stats))
+        try:
+            p.store.set_meta("live_view", self.live_stats)
+        except Exception as e:  # the store may be what failed
+            log.warning("live view statistics not recorded: %s", e)
+
     def run(self) -> int:
         """prepare -> open the cell -> run the layers -> finish. 0 done, 3 paused, 1 partial."""
         p = self.prepare()
         cell: Cell | None = None
+        outcome = "failed"
         try:
             cell = self.open_cell(p)
+            self.start_live(p, cell)
             outcome = self.run_layers(p, cell)
         except Paused as why:
+            self.stop_live(p, "paused")
             if cell is not None:
                 cell.close()
                 cell = None
             return self.paused(p, why)
         finally:
+            self.stop_live(p, outcome)
             if cell is not None:
                 cell.close()
         return self.finish(p, outcome)

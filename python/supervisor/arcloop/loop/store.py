@@ -18,11 +18,12 @@ the first layer that is not complete; a layer that reached ``welded`` is never w
 from __future__ import annotations
 
 import json
+import logging
 import sqlite3
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -86,6 +87,9 @@ class BuildStore:
     def __init__(self, path: str | Path, conn: sqlite3.Connection) -> None:
         self.path = Path(path)
         self._db = conn
+        #: called with (kind, message, layer) after each event is committed (the live view's hook); an
+        #: error in it is logged, never raised: the event is recorded either way
+        self.on_event: Callable[[str, str, int | None], None] | None = None
 
     # ---- lifecycle ---------------------------------------------------------------
     @staticmethod
@@ -289,6 +293,11 @@ class BuildStore:
         with self._tx() as db:
             db.execute("INSERT INTO events (t, layer, kind, message, data) VALUES (?, ?, ?, ?, ?)",
                        (time.time(), layer, kind, message, json.dumps(data) if data is not None else None))
+        if self.on_event is not None:
+            try:
+                self.on_event(kind, message, layer)
+            except Exception as e:  # an observer never costs the build a step
+                logging.getLogger("arcloop.store").warning("event observer failed: %s", e)
 
     def events(self, kind: str | None = None) -> list[dict[str, Any]]:
         q = "SELECT t, layer, kind, message, data FROM events"
