@@ -19,6 +19,8 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("config", "arcloop.commands.config_cmd", "check a config file or print the config schema"),
     ("build", "arcloop.commands.build", "build a part layer by layer (closed or open loop) against the twin or a cell"),
     ("report", "arcloop.commands.report", "write report.json and plots for a build folder"),
+    ("export", "arcloop.commands.export", "a build's per-segment table as Parquet or CSV"),
+    ("replay", "arcloop.commands.replay", "serve a recorded build (DIR/build.mcap) on the live port"),
     ("demo", "arcloop.commands.demo", "what `make demo` runs"),
     ("jbi", "arcloop.commands.jbi", "check INFORM .JBI jobs, or write a planned layer as a job"),
     ("twin", "arcloop.commands.twin", "the digital twin: dx200 (controller emulator), calibrate (plant fit)"),

@@ -42,3 +42,41 @@ def client_session(cell_files: dict):
     session = open_session(load_cell_config(cell_files["client"]))
     yield session
     session.close()
+
+
+PART = REPO / "config" / "parts" / "bent_tube_45.yaml"
+
+
+@pytest.fixture(scope="session")
+def watched_build(tmp_path_factory):
+    """One short closed-loop twin build (3 layers, time scale 100) served live on a free port, watched
+    from its start to its end by a Foxglove WebSocket client: (build folder, what the client got, the
+    build's stdout JSON). Its folder (build.sqlite, build.mcap) is shared by the live, MCAP, export and
+    replay tests."""
+    import json
+    import subprocess
+    import sys
+    import threading
+
+    from _foxglove_client import collect
+    from _processes import wait_gone
+
+    out = tmp_path_factory.mktemp("watched") / "build"
+    port = free_tcp_port()
+    proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--out", str(out),
+                             "--layers", "3", "--time-scale", "100", "--live-port", str(port), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    result: dict = {}
+    client = threading.Thread(target=lambda: result.update(
+        got=collect(f"ws://127.0.0.1:{port}", until=lambda c: proc.poll() is not None, timeout_s=120)), daemon=True)
+    client.start()
+    try:
+        stdout, stderr = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        wait_gone(out)
+    client.join(30)
+    assert proc.returncode == 0, stderr[-3000:]
+    return out, result["got"], json.loads(stdout.strip().splitlines()[-1]), stderr

@@ -160,8 +160,10 @@ def check_destination(out: Path) -> None:
     if out.is_dir():
         raise ExportError(f"--out {out}: is a folder, expected a file name")
     parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
+    if not parent.exists():
         raise ExportError(f"--out {out}: the folder {parent} does not exist")
+    if not parent.is_dir():
+        raise ExportError(f"--out {out}: {parent} is a file, not a folder")
     import os
 
     if not os.access(parent, os.W_OK | os.X_OK):
