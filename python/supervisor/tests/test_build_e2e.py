@@ -27,7 +27,9 @@ PART = REPO / "config" / "parts" / "bent_tube_45.yaml"
 
 
 def _build(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "arcloop", "build", *args], capture_output=True, text=True,
+    # --json: the outcome as one JSON object; --live-port 0: the live view on a free port (never 8765)
+    return subprocess.run([sys.executable, "-m", "arcloop", "build", *args, "--json", "--live-port", "0"],
+                          capture_output=True, text=True,
                           timeout=timeout)
 
 
@@ -35,7 +37,8 @@ def _start_build(out: Path, layers: int, capture: bool) -> subprocess.Popen:
     """A closed-loop twin build of the first `layers` layers, running in the background."""
     pipe = subprocess.PIPE if capture else subprocess.DEVNULL
     return subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--mode", "closed",
-                             "--out", str(out), "--layers", str(layers), "--time-scale", "100"],
+                             "--out", str(out), "--layers", str(layers), "--time-scale", "100", "--json",
+                             "--live-port", "0"],
                             stdout=pipe, stderr=pipe, text=True)
 
 

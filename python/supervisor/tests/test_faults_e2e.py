@@ -40,7 +40,9 @@ CASES = {
 
 
 def _arcloop(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "arcloop", "build", *args], capture_output=True, text=True,
+    # --json: the outcome as one JSON object; --live-port 0: the live view on a free port (never 8765)
+    return subprocess.run([sys.executable, "-m", "arcloop", "build", *args, "--json", "--live-port", "0"],
+                          capture_output=True, text=True,
                           timeout=timeout)
 
 

@@ -15,7 +15,8 @@ from pathlib import Path
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("part", nargs="?", help="the part YAML (config/parts/...)")
     p.add_argument("--cell", default="twin", help="twin (default: start the twin and a daemon) or a cell YAML")
-    p.add_argument("--mode", default="closed", choices=["open", "closed"])
+    p.add_argument("--mode", default="closed", choices=["open", "closed"],
+                   help="closed: correct each layer from the measured heights; open: the nominal speeds")
     p.add_argument("--model", default="hot", help="cold, hot or a process YAML")
     p.add_argument("--out", help="the build folder (build.sqlite, plan, report)")
     p.add_argument("--resume", metavar="DIR", help="continue the build in DIR at its first unfinished layer")

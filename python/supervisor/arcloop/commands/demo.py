@@ -16,7 +16,8 @@ from pathlib import Path
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/demo", help="output folder (replaced if it holds an earlier demo)")
-    p.add_argument("--mode", default="closed", choices=["open", "closed"])
+    p.add_argument("--mode", default="closed", choices=["open", "closed"],
+                   help="closed: correct each layer from the measured heights; open: the nominal speeds")
     p.add_argument("--part", default="bent_tube_45_lab_seam.yaml",
                    help="a part of config/parts/ (default: the 45 degree tube with the lab's seam on the thin side)")
     p.add_argument("--layers", type=int, default=None, help="a shortened part: only the first N layers")

@@ -3,22 +3,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", help="the build folder (holds build.sqlite)")
     p.add_argument("--no-plots", action="store_true", help="report.json only")
+    p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
 
 
 def run(args: argparse.Namespace) -> int:
     from arcloop.loop.store import StoreError
     from arcloop.loop.report import write_report
+    from arcloop.util.console import print_summary
 
     try:
         summary = write_report(args.dir, plots=not args.no_plots)
     except StoreError as e:
-        print(f"arcloop report: error: {e}")
+        print(f"arcloop report: error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps({k: summary[k] for k in ("planned_layers", "completed_layers", "max_rmse_mm", "final_rmse_mm",
-                                              "jobs_sent")}))
+    brief = {k: summary.get(k) for k in ("planned_layers", "completed_layers", "max_rmse_mm", "final_rmse_mm",
+                                         "jobs_sent", "mode", "model")}
+    if args.json:
+        print(json.dumps({**brief, "report": f"{args.dir}/report.json", "plots": summary.get("plots", [])}))
+        return 0
+    print_summary(f"report of {args.dir}", {**brief, "report": f"{args.dir}/report.json",
+                                              "plots": ", ".join(summary.get("plots", [])) or None})
     return 0

@@ -16,12 +16,14 @@
   state-loss, camera-loss, ftp-refuse); ``--fault-record`` is the JSON list the fired ones are appended
   to, and faults already in it are not armed again (a resumed build does not repeat them).
 - ``arcloop twin calibrate``: fits the twin's deposition plant to the real builds, writes
-  ``config/twin/plant.yaml`` (atomically) and prints the fit quality against the real runs and a
+  ``config/twin/plant.calibrated.yaml`` (atomically; the committed ``config/twin/plant.yaml`` only with
+  ``--overwrite``; an existing file is never replaced without it) and prints the fit quality against the real runs and a
   cross-validation (fit on two builds, predict the third's per-layer RMS error).
 """
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 
@@ -55,7 +57,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c = sub.add_parser("calibrate", help="fit config/twin/plant.yaml to the real builds")
     c.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: fixtures/rpi_bent_tube, the real builds "
                         "shipped with the repository)")
-    c.add_argument("--out", default=None, help="plant parameters to write (default: config/twin/plant.yaml)")
+    c.add_argument("--out", default=None, help="plant parameters to write (default: config/twin/plant.calibrated.yaml, "
+                   "a new file beside the committed plant.yaml; with --overwrite: config/twin/plant.yaml)")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing file: without --out, the committed "
+                   "config/twin/plant.yaml every twin build uses")
     c.add_argument("--window", type=int, default=15, help="layers per windowed replay (default: 15)")
     c.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
     c.add_argument("--no-cross-validation", action="store_true", help="skip the leave-one-build-out check")
@@ -207,18 +212,28 @@ def _run_calibrate(args: argparse.Namespace) -> int:
 
     data = Path(args.data) if args.data else REAL_RUNS_DIR
     if not data.is_dir():
-        print(f"arcloop twin calibrate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)")
+        print(f"arcloop twin calibrate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)",
+              file=sys.stderr)
+        return 2
+    # checked before the fit (minutes): the committed plant is replaced only when asked
+    out = Path(args.out) if args.out else CONFIG_DIR / "twin" / ("plant.yaml" if args.overwrite
+                                                                 else "plant.calibrated.yaml")
+    if out.exists() and not args.overwrite:
+        print(f"arcloop twin calibrate: error: {out} exists: give --overwrite to replace it, or another --out",
+              file=sys.stderr)
         return 2
     try:
         params, _ = calibrate(data, window=args.window, cross_validate=not args.no_cross_validation,
                               max_nfev=args.max_evals)
     except ValueError as e:
-        print(f"arcloop twin calibrate: error: {e}")
+        print(f"arcloop twin calibrate: error: {e}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else CONFIG_DIR / "twin" / "plant.yaml"
     header = ("# The twin's deposition plant, fitted by `arcloop twin calibrate` on the real bent-tube builds\n"
               f"# ({data.name}: open_loop_hot_model, closed_loop_cold_model, closed_loop_hot_model,\n"
               "# cold_calibration). Keys: see arcloop/twin/plant.py PlantParams. Regenerate, do not edit.\n")
     write_atomic(out, (header + yaml.safe_dump(schema.to_dict(params), sort_keys=False)).encode())
     print(f"wrote {out}")
+    if out.resolve() != (CONFIG_DIR / "twin" / "plant.yaml").resolve():
+        print(f"  the twin still uses {CONFIG_DIR / 'twin' / 'plant.yaml'}: compare, then run again with --overwrite "
+              f"(or copy the file) to use the new fit")
     return 0

@@ -176,6 +176,7 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
     ``pause_on_standoff=False`` a layer past the stand-off limit is recorded (a "standoff" event)
     and the build goes on, as the real open-loop run did (its weld oxidised).
     """
+    from arcloop.live.session import LiveOptions
     from arcloop.loop.build import Build, BuildOptions
     from arcloop.loop.cells import TwinOptions
     from arcloop.loop.sequencer import Paused
@@ -191,7 +192,8 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
     opts = BuildOptions(part=str(part or default_part()), out=out, cell="twin", model=model, layers=layers,
                         loop={"mode": mode, "beta": s.beta, "v_min_mm_s": s.v_min_mm_s, "v_max_mm_s": s.v_max_mm_s,
                               "pause_on_standoff": pause_on_standoff, "missing_fraction_max": missing_fraction_max},
-                        twin=TwinOptions(time_scale=time_scale, seed=seed))
+                        twin=TwinOptions(time_scale=time_scale, seed=seed),
+                        live=LiveOptions(enabled=False))   # unattended cases: recorded (build.mcap), not served
     paused = failed = None
     log.info("%s: arcloop build %s --cell twin --mode %s --model %s --out %s", case, opts.part, mode, model, out)
     try:
