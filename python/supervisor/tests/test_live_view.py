@@ -56,3 +56,14 @@ def test_the_build_records_its_live_view_statistics(watched_build):
         stats = json.loads(c.execute("SELECT value FROM meta WHERE key = 'live_view'").fetchone()[0])
     assert stats["observer_errors"] == 0 and stats["live"]["errors"] == 0 and stats["record"]["errors"] == 0
     assert stats["feed"]["frames"] > 0 and stats["feed"]["malformed"] == 0
+
+
+def test_the_saved_layout_shows_only_published_topics():
+    import re
+    from pathlib import Path
+
+    layout = Path(__file__).resolve().parents[3] / "config" / "foxglove" / "arcloop_layout.json"
+    text = layout.read_text()
+    json.loads(text)
+    used = set(re.findall(r'"(/arcloop/[a-z/]+)', text))
+    assert used and used <= set(TOPICS.values()), used - set(TOPICS.values())
