@@ -9,6 +9,8 @@ import sys
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dir", help="the build folder (holds build.sqlite)")
     p.add_argument("--no-plots", action="store_true", help="report.json only")
+    p.add_argument("--tolerance-mm", type=float, default=0.5,
+                   help="the accepted RMS height error per layer (mm), drawn on the RMS plot")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object (the summary) on stdout")
 
 
@@ -17,13 +19,17 @@ def run(args: argparse.Namespace) -> int:
     from arcloop.loop.report import write_report
     from arcloop.util.console import print_summary
 
+    if not args.tolerance_mm > 0:
+        print(f"arcloop report: error: --tolerance-mm: expected > 0, got {args.tolerance_mm}", file=sys.stderr)
+        return 2
     try:
-        summary = write_report(args.dir, plots=not args.no_plots)
+        summary = write_report(args.dir, plots=not args.no_plots, tolerance_mm=args.tolerance_mm)
     except StoreError as e:
         print(f"arcloop report: error: {e}", file=sys.stderr)
         return 2
     brief = {k: summary.get(k) for k in ("planned_layers", "completed_layers", "max_rmse_mm", "final_rmse_mm",
-                                         "jobs_sent", "mode", "model")}
+                                         "jobs_sent", "mode", "model", "tolerance_mm",
+                                         "layers_over_tolerance")}
     if args.json:
         print(json.dumps({**brief, "report": f"{args.dir}/report.json", "plots": summary.get("plots", [])}))
         return 0

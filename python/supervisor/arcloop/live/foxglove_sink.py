@@ -3,7 +3,7 @@ server's, the MCAP recording's), implementing :class:`arcloop.live.observer.Buil
 
 Topics (``TOPICS``; the saved layout config/foxglove/arcloop_layout.json shows them):
 
-    /arcloop/ir/image        foxglove.RawImage, mono16 raw counts (every ``frame_every``-th frame)
+    /arcloop/ir/image        foxglove.RawImage, mono16 raw counts (the frames it is given: decimated before)
     /arcloop/ir/annotations  foxglove.ImageAnnotations: the tracked flame (circle), its layer/segment/height
     /arcloop/scene           foxglove.SceneUpdate in frame "part" (m): the part as built, one ring per layer
                              coloured by height error (blue low, red high, grey missing); torch and camera
@@ -97,13 +97,10 @@ _X_TO_Z = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 class FoxglovePublisher:
     """Converts the build's hooks into Foxglove messages on ``context``'s channels."""
 
-    def __init__(self, context: Any, frame_every: int = 1, robot_hz: float = 10.0, torch_hz: float = 10.0) -> None:
+    def __init__(self, context: Any, robot_hz: float = 10.0, torch_hz: float = 10.0) -> None:
         import foxglove
         from foxglove.channels import ImageAnnotationsChannel, LogChannel, RawImageChannel, SceneUpdateChannel
 
-        if frame_every < 1:
-            raise ValueError(f"frame_every: expected >= 1, got {frame_every}")
-        self.frame_every = frame_every
         self._robot_dt = 1.0 / robot_hz
         self._torch_dt = 1.0 / torch_hz
         self.ch_image = RawImageChannel(TOPICS["image"], context=context)
@@ -118,7 +115,6 @@ class FoxglovePublisher:
         self.ch_robot = json_ch("robot", ROBOT_SCHEMA)
         self.info: BuildInfo | None = None
         self.layers: dict[int, LayerView] = {}
-        self.frames_seen = 0
         self.frames_sent = 0
         self._image_stamp: dict[int, int] = {}    # frame index -> the stamp its image was sent with
         self._last_robot = 0.0
@@ -145,9 +141,6 @@ class FoxglovePublisher:
     def frame(self, header: Any, pixels: np.ndarray) -> None:
         from foxglove.messages import RawImage
 
-        self.frames_seen += 1
-        if (self.frames_seen - 1) % self.frame_every:
-            return
         ns = time.time_ns()
         px = np.ascontiguousarray(pixels)
         enc = "mono16" if px.dtype == np.uint16 else "mono8"

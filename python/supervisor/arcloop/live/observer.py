@@ -114,10 +114,15 @@ class Guarded:
 class Queued:
     """Runs ``target``'s hooks on one worker thread; a call returns at once. Frames, flame observations
     and robot states are dropped (and counted) when ``maxsize`` calls wait; the other hooks are kept
-    (they are few) unless the queue is twice as full."""
+    (they are few) unless the queue is twice as full. Only every ``frame_every``-th frame is queued (the
+    decimation happens here, before the queue: a skipped frame costs the caller nothing); 0: no frames."""
 
-    def __init__(self, target: Any, name: str, maxsize: int = 64) -> None:
+    def __init__(self, target: Any, name: str, maxsize: int = 64, frame_every: int = 1) -> None:
+        if frame_every < 0:
+            raise ValueError(f"frame_every: expected >= 0, got {frame_every}")
         self.target = target
+        self.frame_every = frame_every
+        self.frames_seen = 0
         self.counters = Counters()
         self._q: queue.Queue = queue.Queue(maxsize=2 * maxsize)
         self._soft = maxsize
@@ -126,6 +131,10 @@ class Queued:
         self._thread.start()
 
     def _put(self, hook: str, args: tuple) -> None:
+        if hook == "frame":
+            self.frames_seen += 1
+            if not self.frame_every or (self.frames_seen - 1) % self.frame_every:
+                return
         self.counters.calls += 1
         if hook not in _KEEP and self._q.qsize() >= self._soft:
             self.counters.dropped += 1

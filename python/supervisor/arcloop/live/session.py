@@ -102,11 +102,10 @@ class LiveSession:
             sess._tmp = out / f".{sess.recording.name}.tmp"
             sess._tmp.unlink(missing_ok=True)
             sess._writer = foxglove.open_mcap(str(sess._tmp), allow_overwrite=True, context=ctx)
-            pub = FoxglovePublisher(ctx, frame_every=max(1, s.record_frame_every) if s.record_frame_every else 1)
-            if not s.record_frame_every:
-                pub.frame = lambda *_: None   # no frames in the recording
+            pub = FoxglovePublisher(ctx)
             sess._publishers["record"] = pub
-            sess.queues["record"] = Queued(pub, "record", maxsize=256)
+            # deeper than the live queue: a recording should lose nothing a loaded host can catch up on
+            sess.queues["record"] = Queued(pub, "record", maxsize=1024, frame_every=s.record_frame_every)
         if s.enabled:
             ctx = foxglove.Context()
             sess._contexts.append(ctx)
@@ -117,9 +116,9 @@ class LiveSession:
                 print(f"arcloop: live view not started on {s.host}:{s.port}: {e}", file=sys.stderr)
             else:
                 sess.url = f"ws://{s.host}:{sess.server.port}"
-                pub = FoxglovePublisher(ctx, frame_every=s.frame_every)
+                pub = FoxglovePublisher(ctx)
                 sess._publishers["live"] = pub
-                sess.queues["live"] = Queued(pub, "live", maxsize=64)
+                sess.queues["live"] = Queued(pub, "live", maxsize=64, frame_every=s.frame_every)
                 log.info("live view on %s (Foxglove: Open connection -> Foxglove WebSocket)", sess.url)
                 print(f"arcloop: live view on {sess.url} (Foxglove app: Open connection, Foxglove WebSocket)",
                       file=sys.stderr)
@@ -144,7 +143,7 @@ class LiveSession:
         for name, q in self.queues.items():
             pub = self._publishers[name]
             out[name] = {"calls": q.counters.calls, "dropped": q.counters.dropped, "errors": q.errors,
-                         "frames_seen": pub.frames_seen, "frames_sent": pub.frames_sent}
+                         "frames_seen": q.frames_seen, "frames_sent": pub.frames_sent}
         if self._feeds:
             c = self._feeds[0].counters
             out["feed"] = {"frames": c.frames, "flames": c.flames, "states": c.states, "malformed": c.malformed}

@@ -78,7 +78,13 @@ def summarize(store: BuildStore, data: dict[str, Any] | None = None) -> dict[str
     }
 
 
-def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out: Path) -> list[str]:
+#: the RMS height error per layer an engineer accepts, drawn on the RMS plot (mm): about a third of one
+#: layer's increment on the demonstration tube (1.49..1.86 mm); ``arcloop report --tolerance-mm`` changes it
+DEFAULT_TOLERANCE_MM = 0.5
+
+
+def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out: Path,
+           tolerance_mm: float = DEFAULT_TOLERANCE_MM) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -99,58 +105,84 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
         atomic_write_bytes(out / name, buf.getvalue())
         written.append(name)
 
-    # 1. RMS error per layer
+    # 1. RMS error per layer, from 0, against the tolerance: the one number per layer an engineer judges
     fig, ax = plt.subplots(figsize=(7, 4))
-    rmse = [entry["rmse_mm"] if entry["rmse_mm"] is not None else np.nan for entry in summary["layers"]]
-    ax.plot(idx, rmse, "o-", ms=3)
+    rmse = np.array([entry["rmse_mm"] if entry["rmse_mm"] is not None else np.nan for entry in summary["layers"]])
+    ax.plot(idx, rmse, "o-", ms=3, label="RMS height error of the layer")
+    ax.axhline(tolerance_mm, color="r", ls="--", lw=1, label=f"tolerance {tolerance_mm:g} mm")
+    over = np.isfinite(rmse) & (rmse > tolerance_mm)
+    if over.any():
+        ax.plot(idx[over], rmse[over], "o", color="r", ms=4, label=f"over the tolerance ({int(over.sum())} layers)")
+    top = float(np.nanmax(rmse)) if np.isfinite(rmse).any() else tolerance_mm
+    ax.set_ylim(0, 1.1 * max(top, tolerance_mm))
     ax.set_xlabel("layer")
     ax.set_ylabel("RMS height error (mm)")
     ax.set_title(f"RMS height error per layer ({title})")
     ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right", framealpha=0.85)   # y starts at 0: the bottom is usually free
     save(fig, "rmse_per_layer.png")
 
-    # 2. error map layer x segment
+    # 2. error map layer x segment, the seam (path point 0, where every layer's arc starts or stops) in
+    # the middle: the arc-start deficit and the arc-stop excess sit side by side instead of at the edges
     e = np.vstack(data["e"])
+    n_seg = e.shape[1]
+    shift = n_seg // 2
+    order = np.roll(np.arange(n_seg), shift)            # column j shows segment order[j]
     fig, ax = plt.subplots(figsize=(7, 5))
     lim = max(0.5, float(np.nanmax(np.abs(e)))) if np.isfinite(e).any() else 1.0
-    im = ax.imshow(e, aspect="auto", origin="lower", cmap="coolwarm", vmin=-lim, vmax=lim,
-                   extent=(-0.5, e.shape[1] - 0.5, idx[0] - 0.5, idx[-1] + 0.5), interpolation="nearest")
+    im = ax.imshow(e[:, order], aspect="auto", origin="lower", cmap="coolwarm", vmin=-lim, vmax=lim,
+                   extent=(-0.5, n_seg - 0.5, idx[0] - 0.5, idx[-1] + 0.5), interpolation="nearest")
     fig.colorbar(im, ax=ax, label="measured - desired height (mm); blank = missing")
-    ax.set_xlabel("segment")
+    seam_x = shift - 0.5
+    ax.axvline(seam_x, color="k", lw=1.5, ls="--", label="seam: arc start / stop (path point 0)")
+    ticks = np.arange(0, n_seg, max(1, n_seg // 10))
+    ax.set_xticks(ticks, [str(order[t]) for t in ticks])
+    ax.set_xlabel("segment (path order, the seam centred)")
     ax.set_ylabel("layer")
     ax.set_title("Height error map")
+    ax.legend(fontsize=8, loc="upper right", framealpha=0.8)
     save(fig, "error_map.png")
 
-    # 3. speed profiles of chosen layers next to their targets
+    # 3. speed profiles of chosen layers: commanded speed against the target increment and the increment
+    # the camera measured (this layer's measured height - the previous layer's)
     chosen = sorted({int(idx[0]), int(idx[len(idx) // 2]), int(idx[-1])})
-    fig, axes = plt.subplots(len(chosen), 1, figsize=(7, 2.6 * len(chosen)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(chosen), 1, figsize=(7, 2.8 * len(chosen)), sharex=True, squeeze=False)
+    by_layer = {int(i): j for j, i in enumerate(idx)}
     for ax, li in zip(axes[:, 0], chosen):
-        j = int(np.where(idx == li)[0][0])
+        j = by_layer[li]
         seg = np.arange(len(data["v"][j]))
-        ax.step(seg, data["v"][j], where="mid", label="commanded speed (mm/s)")
-        ax.set_ylabel("speed (mm/s)")
+        prev = data["h"][by_layer[li - 1]] if (li - 1) in by_layer else (0.0 if li == idx[0] == 0 else None)
+        h1 = ax.step(seg, data["v"][j], where="mid", color="C0", label="commanded speed (mm/s)")
+        ax.set_ylabel("speed (mm/s)", color="C0")
         ax2 = ax.twinx()
-        ax2.plot(seg, data["dh_target"][j], "r.", label="target increment (mm)")
-        ax2.set_ylabel("target dh (mm)", color="r")
+        h2 = ax2.plot(seg, data["dh_target"][j], "r.", label="target increment (mm)")
+        handles = h1 + h2
+        if prev is not None:
+            h3 = ax2.plot(seg, data["h"][j] - prev, "gx", ms=4, label="measured increment (mm)")
+            handles += h3
+        ax2.set_ylabel("increment (mm)", color="r")
         ax.set_title(f"layer {li}")
         ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("segment")
+        ax.legend(handles=handles, labels=[h.get_label() for h in handles], fontsize=7, loc="upper right",
+                  framealpha=0.8)
+    axes[-1, 0].set_xlabel("segment (path order)")
     save(fig, "speed_profiles.png")
 
-    # 4. the part as built against as planned: side view of the two extreme segments,
-    # each height swept about the rotation axis at its radius (angled layers).
+    # 4. the part as built against as planned: side view of the two extreme segments, each height swept
+    # about the rotation axis at its radius (angled layers); equal axes, so the bend is not distorted
     r = store.meta("segment_radius_mm", None)
     radius = None if r is None else np.asarray(r, float)
     h_d = np.vstack(data["h_d"])
     h = np.vstack(data["h"])
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
     if radius is not None and radius.size == h_d.shape[1]:
-        for k, name in ((int(np.argmin(radius)), "inner"), (int(np.argmax(radius)), "outer")):
-            r = radius[k]
-            for hh, style, lab in ((h[:, k], "o", "as built"), (h_d[:, k], "k--", "planned")):
-                phi = hh / r
-                ax.plot(r * np.cos(phi), r * np.sin(phi), style, ms=3, lw=1, label=f"{name} wall, {lab}")
-        ax.set_aspect("equal")
+        for k, name, colour in ((int(np.argmin(radius)), "inner", "C0"), (int(np.argmax(radius)), "outer", "C1")):
+            rk = radius[k]
+            for hh, style, lab in ((h[:, k], "o", "as built"), (h_d[:, k], "--", "planned")):
+                phi = hh / rk
+                ax.plot(rk * np.cos(phi), rk * np.sin(phi), style, color=colour, ms=3, lw=1,
+                        label=f"{name} wall (segment {k}), {lab}")
+        ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("distance from the rotation axis (mm)")
         ax.set_ylabel("height swept about the axis (mm)")
     else:
@@ -159,19 +191,23 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
             ax.plot(idx, h[:, k], "o", ms=2, label=f"segment {k} as built")
         ax.set_xlabel("layer")
         ax.set_ylabel("height (mm)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)
     ax.set_title("Part shape: as built vs planned")
     ax.grid(alpha=0.3)
     save(fig, "shape.png")
     return written
 
 
-def write_report(build_dir: str | Path, plots: bool = True) -> dict[str, Any]:
+def write_report(build_dir: str | Path, plots: bool = True,
+                 tolerance_mm: float = DEFAULT_TOLERANCE_MM) -> dict[str, Any]:
     build_dir = Path(build_dir)
     with BuildStore.open(build_dir / "build.sqlite") as store:
         data = layer_errors(store)
         summary = summarize(store, data)
+        summary["tolerance_mm"] = tolerance_mm
+        summary["layers_over_tolerance"] = [entry["index"] for entry in summary["layers"]
+                                            if entry["rmse_mm"] is not None and entry["rmse_mm"] > tolerance_mm]
         if plots:
-            summary["plots"] = _plots(store, data, summary, build_dir)
+            summary["plots"] = _plots(store, data, summary, build_dir, tolerance_mm)
     atomic_write_bytes(build_dir / "report.json", json.dumps(summary, indent=2).encode())
     return summary
