@@ -1,8 +1,11 @@
 """The cell's Zenoh streams into the build observer: camera frames, flame observations, robot states.
 
-Subscribes with callbacks (run on Zenoh's threads); each callback decodes and hands the data to the
-observer, which queues it (arcloop.live.observer.Queued) and returns: nothing here waits. A message
-that does not decode is counted and skipped. On a real cell whose frames do not travel over Zenoh
+Each subscription has a ring buffer (``zenoh.handlers.RingChannel``: when it is full the oldest
+sample is dropped), drained by a thread of its own that decodes and hands the data to the observer
+(which queues it, arcloop.live.observer.Queued, and returns). So this subscriber can never push back
+on a publisher: the camera frames are published with congestion control BLOCK for the daemon, and a
+slow live view must not stall them (the daemon's stream watch would stop the robot). A message that
+does not decode is counted and skipped. On a real cell whose frames do not travel over Zenoh
 (a GenICam source read by the daemon) there are no camera frames: the flame observations, the
 heights and the scene still flow.
 """
@@ -10,8 +13,9 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 from arcloop.bus.frames import FrameError, decode_frame
 
@@ -29,14 +33,41 @@ class FeedCounters:
 class CellFeed:
     """Zenoh subscriptions on ``keys``' camera/frame, flame/observation and robot/state into ``observer``."""
 
-    def __init__(self, session: Any, keys: Any, observer: Any, frames: bool = True) -> None:
+    def __init__(self, session: Any, keys: Any, observer: Any, frames: bool = True, ring: int = 16) -> None:
+        import zenoh
+
         self.observer = observer
         self.counters = FeedCounters()
         self._subs: list[Any] = []
+        self._threads: list[threading.Thread] = []
+        self._stop = threading.Event()
+        streams: list[tuple[str, Callable[[Any], None], int]] = []
         if frames:
-            self._subs.append(session.declare_subscriber(keys.camera_frame, self._on_frame))
-        self._subs.append(session.declare_subscriber(keys.flame_observation, self._on_flame))
-        self._subs.append(session.declare_subscriber(keys.robot_state, self._on_state))
+            streams.append((keys.camera_frame, self._on_frame, ring))
+        streams += [(keys.flame_observation, self._on_flame, 4 * ring), (keys.robot_state, self._on_state, ring)]
+        for key, handle, size in streams:
+            sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(size))
+            self._subs.append(sub)
+            t = threading.Thread(target=self._drain, args=(sub, handle), name=f"arcloop-feed-{key.rsplit('/', 1)[-1]}",
+                                 daemon=True)
+            t.start()
+            self._threads.append(t)
+
+    def _drain(self, sub: Any, handle: Callable[[Any], None]) -> None:
+        import zenoh
+
+        while not self._stop.is_set():
+            try:
+                sample = sub.handler.recv()
+            except zenoh.ZError:   # undeclared: the feed is closing
+                return
+            except Exception:
+                return
+            try:
+                handle(sample)
+            except Exception as e:   # the observer is guarded; this is a decoding surprise: count, go on
+                self.counters.malformed += 1
+                log.debug("live feed: %s", e)
 
     def _on_frame(self, sample: Any) -> None:
         try:
@@ -70,9 +101,13 @@ class CellFeed:
             self.observer.robot_state(msg)
 
     def close(self) -> None:
+        self._stop.set()
         for s in self._subs:
             try:
-                s.undeclare()
+                s.undeclare()   # ends the drain threads' recv()
             except Exception:   # the session may be closed already
                 pass
+        for t in self._threads:
+            t.join(2.0)
         self._subs.clear()
+        self._threads.clear()

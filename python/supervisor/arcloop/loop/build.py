@@ -149,10 +149,13 @@ class Build:
             model = core.CellModel.from_urdf_file(str(repo_path(cell.config.urdf)))
             layers = PlanLayers(p.plan, p.store, core, model, p.store.planned_layers())
             bar = LayerProgress(layers.layers, force_plain=self.json_output)
+            self._tell_live("build_started", lambda: build_info(p.plan, p.plan.part_name, p.settings.mode,
+                                                                layers.layers, self.opts.out))
             if self.live is not None:
-                self.live.observer.build_started(build_info(p.plan, p.plan.part_name, p.settings.mode, layers.layers,
-                                                            self.opts.out))
-                self.live.attach(cell.session, keys)
+                try:
+                    self.live.attach(cell.session, keys)
+                except Exception as e:  # no cell streams in the view: the layers, status and events still go
+                    log.warning("live view: the cell's streams are not subscribed: %s", e)
 
             def progress(outcome: LayerOutcome, end: int) -> None:
                 bar(outcome, end)
@@ -160,10 +163,9 @@ class Build:
                           "missing_segments": outcome.missing, "layer_wall_s": outcome.wall_s, "eta_s": bar.eta_s,
                           "mode": p.settings.mode}
                 status_pub.put(json.dumps(status))
-                if self.live is not None:   # queued: returns at once, never raises
-                    self.live.observer.layer_done(layer_view(p.store, outcome.layer, outcome.rmse_mm,
-                                                             outcome.missing))
-                    self.live.observer.status(status)
+                self._tell_live("layer_done", lambda: layer_view(p.store, outcome.layer, outcome.rmse_mm,
+                                                                 outcome.missing))
+                self._tell_live("status", lambda: status)
 
             def after_layer(i: int) -> None:
                 if bool(p.plan.is_base[i]) and not self.opts.dry_run:
@@ -246,6 +248,16 @@ class Build:
         """The live server and DIR/build.mcap, fed the store's events from here on."""
         self.live = LiveSession.start(self.opts.out, cell.config.live, self.opts.live, name=f"arcloop {cell.config.cell}")
         p.store.on_event = self.live.observer.event
+
+    def _tell_live(self, hook: str, make: Any) -> None:
+        """Hands ``make()`` to the live view's ``hook``. Building the data runs here, on the build thread, so a
+        failure in it is caught and logged: the live view never costs the build a layer."""
+        if self.live is None:
+            return
+        try:
+            getattr(self.live.observer, hook)(make())
+        except Exception as e:
+            log.warning("live view %s: %s", hook, e)
 
     def stop_live(self, p: Prepared, outcome: str) -> None:
         if self.live is None:
