@@ -122,10 +122,15 @@ def test_a_taken_port_leaves_the_build_recorded(tmp_path):
     assert json.loads(msgs[TOPICS["status"]][-1])["state"] == "paused"
     assert len(msgs[TOPICS["events"]]) == 1 and len(msgs[TOPICS["scene"]]) == 3   # 2 parts + 1 torch
     assert stats["record"]["errors"] == 0
-    # a second session in the same folder (a resume) records beside the first
+    # a second session in the same folder (a resume) records beside the first; a crashed run's .tmp is kept
     sess = LiveSession.start(tmp_path, LiveConfig(enabled=False))
     sess.close()
     assert (tmp_path / "build.resume1.mcap").is_file()
+    (tmp_path / ".build.resume2.mcap.tmp").write_bytes(b"partial")
+    sess = LiveSession.start(tmp_path, LiveConfig(enabled=False))
+    sess.close()
+    assert (tmp_path / ".build.resume2.mcap.tmp").read_bytes() == b"partial"
+    assert (tmp_path / "build.resume3.mcap").is_file()
 
 
 def test_colours_and_quaternions():

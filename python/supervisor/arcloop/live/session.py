@@ -46,10 +46,11 @@ class LiveOptions:
 
 
 def recording_path(out: Path) -> Path:
-    """build.mcap, or the first free build.resumeN.mcap when a build already recorded one."""
+    """build.mcap, or the first free build.resumeN.mcap when a run already recorded one (whole, or the
+    ``.tmp`` a crashed run left: that is kept, it is the only record of its layers)."""
     p = out / "build.mcap"
     n = 0
-    while p.exists():
+    while p.exists() or (out / f".{p.name}.tmp").exists():
         n += 1
         p = out / f"build.resume{n}.mcap"
     return p
@@ -100,7 +101,6 @@ class LiveSession:
             sess._contexts.append(ctx)
             sess.recording = recording_path(out)
             sess._tmp = out / f".{sess.recording.name}.tmp"
-            sess._tmp.unlink(missing_ok=True)
             sess._writer = foxglove.open_mcap(str(sess._tmp), allow_overwrite=True, context=ctx)
             pub = FoxglovePublisher(ctx)
             sess._publishers["record"] = pub
