@@ -94,7 +94,10 @@ def test_layer_progress_is_a_bar_on_a_terminal_and_lines_elsewhere():
             for i in range(3):
                 bar(_Outcome(i, 0.5, 0), 3)
             bar.close()
-        screen = os.read(master, 65536).decode(errors="replace")
+        chunks = []
+        while select.select([master], [], [], 0.5)[0]:   # everything rich wrote, in as many reads as it takes
+            chunks.append(os.read(master, 65536))
+        screen = b"".join(chunks).decode(errors="replace")
     finally:
         os.close(slave)
         os.close(master)
@@ -162,3 +165,14 @@ def test_common_options_on_nested_subcommands_and_defaults_in_help():
     assert flat.count("(default: info)") == 1
     r = _arcloop("export", "--help")
     assert "(default: parquet)" in " ".join(r.stdout.split())
+
+
+def test_a_build_on_a_terminal_draws_a_bar_and_a_table_and_no_live_still_records(tmp_path):
+    out = tmp_path / "b"
+    rc, screen = _in_pty("build", "config/parts/bent_tube_45.yaml", "--cell", "twin", "--out", str(out), "--layers",
+                         "2", "--time-scale", "100", "--no-live", timeout_s=120)
+    assert rc == 0, screen[-3000:]
+    assert "━" in screen and "\x1b[" in screen                          # the rich bar
+    assert "build complete" in screen and "│ complete" in screen        # the summary table
+    assert "live view on" not in screen and "Traceback" not in screen
+    assert (out / "build.mcap").is_file() and not list(out.glob(".*.tmp"))

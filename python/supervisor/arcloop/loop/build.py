@@ -266,7 +266,13 @@ class Build:
         p.store.on_event = None
         self.live_stats = self.live.close()
         self.live = None
-        log.info("live view: %s", json.dumps(self.live_stats))
+        st = self.live_stats
+        live = st.get("live") or {}
+        log.info("live view: %d frames sent, %d calls dropped, %d errors; recording %s (%.1f MB)",
+                 live.get("frames_sent", 0), live.get("dropped", 0) + (st.get("record") or {}).get("dropped", 0),
+                 st.get("observer_errors", 0) + live.get("errors", 0) + (st.get("record") or {}).get("errors", 0),
+                 st.get("recording"), st.get("recording_bytes", 0) / 1e6)
+        log.debug("live view statistics: %s", json.dumps(st))
         try:
             p.store.set_meta("live_view", self.live_stats)
         except Exception as e:  # the store may be what failed
