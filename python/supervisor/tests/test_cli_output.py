@@ -176,3 +176,16 @@ def test_a_build_on_a_terminal_draws_a_bar_and_a_table_and_no_live_still_records
     assert "build complete" in screen and "│ complete" in screen        # the summary table
     assert "live view on" not in screen and "Traceback" not in screen
     assert (out / "build.mcap").is_file() and not list(out.glob(".*.tmp"))
+
+
+def test_twin_calibrate_refuses_to_replace_a_file_before_fitting(tmp_path):
+    existing = tmp_path / "plant.yaml"
+    existing.write_text("keep: me\n")
+    t0 = time.monotonic()
+    r = _arcloop("twin", "calibrate", "--out", str(existing))
+    assert r.returncode == 2 and time.monotonic() - t0 < 30          # refused up front, not after the fit
+    assert r.stderr.splitlines() == [f"arcloop twin calibrate: error: {existing} exists: give --overwrite to "
+                                     f"replace it, or another --out"]
+    assert existing.read_text() == "keep: me\n"
+    r = _arcloop("twin", "calibrate", "--help")
+    assert "plant.calibrated.yaml" in r.stdout and "--overwrite" in r.stdout
