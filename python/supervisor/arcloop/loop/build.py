@@ -245,8 +245,16 @@ class Build:
 
     # ---- the live view and the recording (arcloop.live) --------------------------------------
     def start_live(self, p: Prepared, cell: Cell) -> None:
-        """The live server and DIR/build.mcap, fed the store's events from here on."""
-        self.live = LiveSession.start(self.opts.out, cell.config.live, self.opts.live, name=f"arcloop {cell.config.cell}")
+        """The live server and DIR/build.mcap, fed the store's events from here on. One that cannot start (the
+        recording cannot be opened) is a warning: the build runs without it."""
+        try:
+            self.live = LiveSession.start(self.opts.out, cell.config.live, self.opts.live,
+                                          name=f"arcloop {cell.config.cell}")
+        except Exception as e:
+            log.warning("no live view and no recording for this build: %s", e)
+            print(f"arcloop build: warning: no live view and no recording: {e}", file=sys.stderr)
+            self.live = None
+            return
         p.store.on_event = self.live.observer.event
 
     def _tell_live(self, hook: str, make: Any) -> None:
@@ -262,10 +270,14 @@ class Build:
     def stop_live(self, p: Prepared, outcome: str) -> None:
         if self.live is None:
             return
-        self.live.observer.build_finished(outcome)
+        live_session, self.live = self.live, None
         p.store.on_event = None
-        self.live_stats = self.live.close()
-        self.live = None
+        try:
+            live_session.observer.build_finished(outcome)
+            self.live_stats = live_session.close()
+        except Exception as e:  # the build's results are in the store; the view is extra
+            log.warning("the live view did not close cleanly: %s", e)
+            return
         st = self.live_stats
         live = st.get("live") or {}
         log.info("live view: %d frames sent, %d calls dropped, %d errors; recording %s (%.1f MB)",
