@@ -59,7 +59,8 @@ def _connect_ro(build_dir: Path) -> sqlite3.Connection:
     if not db.is_file():
         raise ExportError(f"{build_dir}: not a build folder (no build.sqlite)")
     try:
-        conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=10.0)
+        # as_uri: a folder name with '?', '#' or spaces stays one path
+        conn = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True, timeout=10.0)
         conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         conn.execute("SELECT layer FROM plan_layers LIMIT 1").fetchone()
     except sqlite3.DatabaseError as e:
