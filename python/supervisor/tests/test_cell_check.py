@@ -28,7 +28,9 @@ def test_cell_check_on_the_twin_finds_everything_a_build_needs():
     assert c["reachable"] and c["protocol"] == "ethernet" and c["play"] and c["remote"] and c["tool"] == 0
     assert c["state_rate_hz"] > 100.0                        # the emulator streams 250 Hz of controller time, faster
     assert cam["fps"] > 0 and (cam["bit_depth"], cam["width"], cam["height"]) == (16, 320, 240)
-    assert abs(cam["clock_offset_s"]) < 0.5 and d["alive"] and d["clock"] == "controller"
+    # the check's own limit: 0.5 s of wall lag, in controller seconds (the twin's controller runs faster)
+    assert abs(cam["clock_offset_s"]) < 0.5 * max(1.0, c["state_rate_hz"] / 250.0)
+    assert d["alive"] and d["clock"] == "controller"
 
 
 def _cell_yaml(tmp_path: Path, command_port: int, ftp_port: int) -> Path:

@@ -43,8 +43,12 @@ def _check(rows: list[dict], db) -> None:
     assert [r["layer"] for r in rows] == sorted(r["layer"] for r in rows)
     for r in rows:
         h, e, n, s = heights[(r["layer"], r["segment"])]
-        assert math.isclose(r["measured_height_mm"], h, abs_tol=1e-12) and math.isclose(r["error_mm"], e, abs_tol=1e-12)
-        assert r["reading_count"] == n and r["missing"] is False
+        if h is None:   # a segment with too few readings (a loaded host at time scale 100 drops frames)
+            assert r["measured_height_mm"] is None and r["error_mm"] is None and r["missing"] is True
+        else:
+            assert math.isclose(r["measured_height_mm"], h, abs_tol=1e-12) and math.isclose(r["error_mm"], e, abs_tol=1e-12)
+            assert r["missing"] is False
+        assert r["reading_count"] == n
         assert math.isclose(r["commanded_speed_mm_s"], v_cmd[r["layer"]][r["segment"]], abs_tol=1e-12)
         assert math.isclose(r["true_height_mm"], truth[r["layer"]][r["segment"]], abs_tol=1e-12)
         assert math.isclose(r["measured_height_mm"] - r["desired_height_mm"], r["error_mm"], abs_tol=1e-9)

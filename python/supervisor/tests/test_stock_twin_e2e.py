@@ -43,10 +43,12 @@ def _logged_json(log: str, prefix: str) -> dict:
 
 
 def test_a_stock_twin_builds_through_hses_and_gige_vision(tmp_path):
+    # At time scale 5 the camera streams 150 frames/s over loopback UDP: a GigE Vision stream has no
+    # back-pressure, and at 20x a loaded host loses frames in bursts (docs/results.md, the stock-cell path).
     out = tmp_path / "b"
     r = subprocess.run([sys.executable, "-m", "arcloop", "build", str(REPO / "config" / "parts" / "bent_tube_45.yaml"),
                         "--cell", "twin", "--config", str(STOCK), "--layers", "4", "--out", str(out),
-                        "--live-port", "0"],
+                        "--live-port", "0", "--time-scale", "5", "--json"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     summary = _last_json(r.stdout)
