@@ -22,14 +22,13 @@ import json
 import logging
 import os
 import queue
-import shutil
 import subprocess
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-from arcloop.util.paths import REPO
+from arcloop.util.paths import find_program
 
 log = logging.getLogger("arcloop.twin.gv_feed")
 
@@ -95,16 +94,7 @@ class GvcpLock:
 
 def gv_camera_executable() -> Path:
     """arcloop-gv-camera: $ARCLOOP_GV_CAMERA, else the venv's bin/, else the build tree's, else PATH."""
-    env = os.environ.get("ARCLOOP_GV_CAMERA")
-    candidates = [Path(env)] if env else []
-    candidates += [REPO / ".venv" / "bin" / "arcloop-gv-camera", REPO / "build" / "arcloop-gv-camera"]
-    for c in candidates:
-        if c.is_file() and os.access(c, os.X_OK):
-            return c
-    found = shutil.which("arcloop-gv-camera")
-    if found:
-        return Path(found)
-    raise FileNotFoundError("arcloop-gv-camera not found: build it (`cmake --build build`) or set ARCLOOP_GV_CAMERA")
+    return find_program("arcloop-gv-camera", "ARCLOOP_GV_CAMERA", "build it (`cmake --build build`)")
 
 
 class GvCameraFeed:

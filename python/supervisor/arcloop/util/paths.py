@@ -20,15 +20,21 @@ def repo_path(p: str | Path) -> Path:
     return REPO / path
 
 
-def daemon_executable() -> Path:
-    """arcloopd: $ARCLOOPD, else the venv's bin/arcloopd, else the build tree's, else PATH."""
-    env = os.environ.get("ARCLOOPD")
+def find_program(name: str, env_var: str, hint: str) -> Path:
+    """A program of the build: $``env_var``, else the venv's bin/, else the build tree's, else PATH;
+    FileNotFoundError with ``hint`` (how to get it) if none is executable."""
+    env = os.environ.get(env_var)
     candidates = [Path(env)] if env else []
-    candidates += [REPO / ".venv" / "bin" / "arcloopd", REPO / "build" / "arcloopd"]
+    candidates += [REPO / ".venv" / "bin" / name, REPO / "build" / name]
     for c in candidates:
         if c.is_file() and os.access(c, os.X_OK):
             return c
-    found = shutil.which("arcloopd")
+    found = shutil.which(name)
     if found:
         return Path(found)
-    raise FileNotFoundError("arcloopd not found: run `make setup` or set ARCLOOPD")
+    raise FileNotFoundError(f"{name} not found: {hint} or set {env_var}")
+
+
+def daemon_executable() -> Path:
+    """arcloopd: $ARCLOOPD, else the venv's bin/arcloopd, else the build tree's, else PATH."""
+    return find_program("arcloopd", "ARCLOOPD", "run `make setup`")
