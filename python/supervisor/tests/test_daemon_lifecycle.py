@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import json
-import sys
+import os
 import signal
+import sys
 import subprocess
 import time
 
@@ -17,10 +18,11 @@ from arcloop.config import schema
 from arcloop.config.cell import load_cell_config
 
 
-def test_daemon_token_status_and_clean_stop_20_times(cell_files, client_session):
+def test_daemon_token_status_and_clean_stop_repeatedly(cell_files, client_session):
+    # 5 starts in `make test` (1.8 s each); ARCLOOP_LIFECYCLE_RUNS=20 (or more) for a longer trial.
     keys = Keys(cell_files["cell"])
     expected_digest = schema.digest(load_cell_config(cell_files["daemon"]))
-    for i in range(20):
+    for i in range(int(os.environ.get("ARCLOOP_LIFECYCLE_RUNS", "5"))):
         d = DaemonProcess(cell_files["daemon"], cell_files["cell"], client_session).start()
         try:
             status = get_json(client_session, keys.daemon_status, timeout_s=5.0)
