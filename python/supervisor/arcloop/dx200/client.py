@@ -126,6 +126,20 @@ class JobPosition:
     step: int
 
 
+def wait_for_status(rstats, predicate, timeout_s: float, period_s: float, who: str) -> Rstats:
+    """Calls ``rstats()`` every ``period_s`` until ``predicate`` holds for its answer; Dx200Error naming
+    ``who`` and the last flags after ``timeout_s``. One loop for every client (port 80, HSES)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        st = rstats()
+        if predicate(st):
+            return st
+        if time.monotonic() > deadline:
+            raise Dx200Error(f"{who}: controller state {sorted(st.flags)} did not reach the expected state in "
+                             f"{timeout_s} s")
+        time.sleep(period_s)
+
+
 class Dx200Client:
     """One controller: FTP on ``ftp_port``, remote commands on ``command_port``; ``timeout_s`` per request."""
 
@@ -284,14 +298,7 @@ class Dx200Client:
 
     def wait_until(self, predicate, timeout_s: float, period_s: float = 0.05) -> Rstats:
         """Polls RSTATS until ``predicate(rstats)``; raises Dx200Error on timeout."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            st = self.rstats()
-            if predicate(st):
-                return st
-            if time.monotonic() > deadline:
-                raise Dx200Error(f"controller state {sorted(st.flags)} did not reach the expected state in {timeout_s} s")
-            time.sleep(period_s)
+        return wait_for_status(self.rstats, predicate, timeout_s, period_s, "controller")
 
     # ---- FTP -----------------------------------------------------------------------------------
     def _ftp(self) -> ftplib.FTP:

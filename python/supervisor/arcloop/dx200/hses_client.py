@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 from arcloop.dx200 import hses
-from arcloop.dx200.client import Dx200Error, Dx200Refused, JobPosition, JobRejected, Rstats
+from arcloop.dx200.client import Dx200Error, Dx200Refused, JobPosition, JobRejected, Rstats, wait_for_status
 
 log = logging.getLogger("arcloop.dx200.hses_client")
 
@@ -313,15 +313,7 @@ class HsesClient:
 
     def wait_until(self, predicate, timeout_s: float, period_s: float = 0.05) -> Rstats:
         """Polls the status until ``predicate(rstats)``; raises Dx200Error on timeout."""
-        deadline = time.monotonic() + timeout_s
-        while True:
-            st = self.rstats()
-            if predicate(st):
-                return st
-            if time.monotonic() > deadline:
-                raise Dx200Error(f"{self.device}: controller state {sorted(st.flags)} did not reach the expected "
-                                 f"state in {timeout_s} s")
-            time.sleep(period_s)
+        return wait_for_status(self.rstats, predicate, timeout_s, period_s, self.device)
 
     # ---- variables -------------------------------------------------------------------------------------
     def read_variable(self, kind: str, index: int):
