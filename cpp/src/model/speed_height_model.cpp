@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
+#include <vector>
 
 #include "arcloop/util/throw.h"
 
@@ -133,11 +135,25 @@ SpeedHeightFit FitSpeedHeight(const Eigen::VectorXd& v, const Eigen::VectorXd& d
   const Eigen::VectorXd x = v.array().log().matrix();
   const Eigen::VectorXd y = dh.array().log().matrix();
   const int n = static_cast<int>(x.size());
+  ARCLOOP_THROW_UNLESS(options.max_exact_points >= 3, "speed-height fit: max_exact_points = ",
+                       options.max_exact_points, " must be at least 3");
+  // The starting line's points: all of them, or a fixed-seed sample (partial Fisher-Yates) when the
+  // O(m^2) repeated median over all would take minutes (2 million rows: ~4e12 slopes).
+  std::vector<int> start(n);
+  for (int i = 0; i < n; ++i) start[i] = i;
+  if (n > options.max_exact_points) {
+    std::mt19937_64 rng(0x5eed);
+    for (int k = 0; k < options.max_exact_points; ++k) {
+      std::uniform_int_distribution<int> pick(k, n - 1);
+      std::swap(start[k], start[pick(rng)]);
+    }
+    start.resize(options.max_exact_points);
+  }
   // Siegel's repeated median: slope = med_i med_{j: x_j != x_i} slope(i, j).
   std::vector<double> inner, outer;
-  for (int i = 0; i < n; ++i) {
+  for (int i : start) {
     inner.clear();
-    for (int j = 0; j < n; ++j) {
+    for (int j : start) {
       if (std::abs(x[j] - x[i]) > 1e-12) inner.push_back((y[j] - y[i]) / (x[j] - x[i]));
     }
     if (!inner.empty()) outer.push_back(Median(inner));

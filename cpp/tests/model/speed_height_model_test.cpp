@@ -134,6 +134,34 @@ TEST(SpeedHeightFit, RobustFitRecoversAModelFromDataWithGrossOutliers) {
   EXPECT_NEAR(fit.model.a(), -0.45, 3 * fit.a_stderr + 1e-3);
 }
 
+// Above max_exact_points the starting line comes from a sample: on 40% gross outliers the fit on a
+// large set finds the same inliers as the exact repeated median and the same final line.
+TEST(SpeedHeightFit, ALargeSetStartsFromASampleAndEndsWhereTheExactStartEnds) {
+  const int n = 6000;
+  Eigen::VectorXd v(n), dh(n);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> speed(3.0, 17.0), gross(0.2, 3.0), u(0.0, 1.0);
+  std::normal_distribution<double> noise(0.0, 0.02);
+  for (int i = 0; i < n; ++i) {
+    v[i] = speed(rng);
+    dh[i] = std::exp(-0.45 * std::log(v[i]) + 1.6 + noise(rng)) * (u(rng) < 0.4 ? gross(rng) : 1.0);
+  }
+  SpeedHeightFitOptions sampled;
+  sampled.max_exact_points = 500;
+  SpeedHeightFitOptions exact;
+  exact.max_exact_points = n;
+  const SpeedHeightFit a = FitSpeedHeight(v, dh, sampled);
+  const SpeedHeightFit b = FitSpeedHeight(v, dh, exact);
+  EXPECT_NEAR(a.model.a(), -0.45, 0.01);
+  EXPECT_NEAR(a.model.a(), b.model.a(), 1e-3);
+  EXPECT_NEAR(a.model.b(), b.model.b(), 1e-3);
+  // the same points rejected, give or take a few on the threshold's edge
+  EXPECT_NEAR(static_cast<double>(a.n_used), static_cast<double>(b.n_used), 0.002 * n);
+  SpeedHeightFitOptions bad;
+  bad.max_exact_points = 2;
+  EXPECT_THROW(FitSpeedHeight(v, dh, bad), InvalidArgument);
+}
+
 TEST(SpeedHeightFit, BadInputNamesTheProblem) {
   Eigen::VectorXd v(3), dh(3);
   v << 5, 10, 15;

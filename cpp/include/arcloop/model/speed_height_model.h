@@ -47,6 +47,10 @@ struct SpeedHeightFitOptions {
   bool robust = true;
   double outlier_threshold = 3.5;
   int max_iterations = 20;
+  /// The repeated median is O(n^2): above this many points its starting line comes from a fixed-seed
+  /// random sample of this many (still 50% breakdown in expectation); the rejection and the final
+  /// least squares use every point, so the fit stays O(n) per round.
+  int max_exact_points = 4000;
 };
 
 /// A fitted model with its statistics (all in log space, on the points used).

@@ -13,6 +13,8 @@ SPEED_NAMES = ("torch_speed_mm_s", "speed_mm_s", "v_mm_s", "v", "speed", "vel", 
 HEIGHT_NAMES = ("bead_height_mm", "height_mm", "dh_mm", "dh", "height")
 #: below this R^2 (log space) the fit is flagged: the pairs do not follow one power law
 LOW_R2 = 0.8
+#: more rows than this are refused (a calibration has tens to thousands; 2 million take ~10 s)
+MAX_ROWS = 5_000_000
 
 
 @dataclass
@@ -54,6 +56,9 @@ def read_pairs(path: Path, speed_col: str | None, height_col: str | None) -> Pai
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
     rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
+    if len(rows) - 1 > MAX_ROWS:
+        raise ConfigError(f"{path}: {len(rows) - 1} rows, more than the {MAX_ROWS} a fit takes: thin the data "
+                          f"first (every k-th row)")
     if not rows:
         raise ConfigError(f"{path}: empty file, expected a header and speed,height rows")
     header = [c.strip() for c in rows[0]]
