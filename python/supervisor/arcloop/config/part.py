@@ -13,6 +13,11 @@ from arcloop.config.schema import ConfigError, field
 from arcloop.dx200 import constants as dx
 
 
+#: segments per layer at most: each is a MOVL of the job (split under a parent job above
+#: dx200.constants.JOB_LINES_MAX lines) and a segment the camera must see 3 times (docs/planner.md)
+MAX_SEGMENTS = 10_000
+
+
 @dataclass
 class PathConfig:
     kind: str = field("circle", doc="Torch path shape: a circle, or a closed polyline read from `csv`.",
@@ -35,6 +40,9 @@ class PathConfig:
             raise ConfigError("csv: required for a polyline path")
         if self.segments is not None and self.segments < 3:
             raise ConfigError(f"segments: a closed path needs at least 3 segments, got {self.segments}")
+        if self.segments is not None and self.segments > MAX_SEGMENTS:
+            raise ConfigError(f"segments: {self.segments} is more than {MAX_SEGMENTS} per layer (each is a MOVL and "
+                              f"a height measurement; the lab's tube has 50)")
 
 
 @dataclass

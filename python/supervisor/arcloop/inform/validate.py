@@ -257,12 +257,18 @@ def _check_timer(inst, add) -> None:
 
 def check_text(text: str, source: str = "<job>", config: ValidationConfig | None = None,
                file_name: str | None = None) -> CheckResult:
-    """Parse + validate; a syntax error becomes one issue at its line."""
+    """Parse + validate; a syntax error becomes one issue at its line. A text of more than 10x the
+    per-job line limit is refused as too long before it is parsed (a million lines would take
+    half a minute to parse for the same verdict)."""
+    cfg = config or ValidationConfig()
+    n_lines = text.rstrip("\r\n").count("\n") + 1
+    if n_lines > 10 * cfg.max_lines:
+        return CheckResult(source, None, [Issue(0, "too-long", f"{n_lines} lines, more than the per-job limit of "
+                                                f"{cfg.max_lines}: split it under a parent job (not parsed)")])
     try:
         job = parse_job(text, source)
     except InformSyntaxError as e:
         return CheckResult(source, None, [Issue(e.line, "syntax", e.message)])
-    n_lines = len(text.replace("\r\n", "\n").rstrip("\n").split("\n"))
     return CheckResult(source, job, validate(job, config, file_name=file_name, total_lines=n_lines))
 
 

@@ -1,0 +1,61 @@
+"""No input makes a command run for minutes: the sizes each refuses, with a one-line error naming the
+file and the limit, and the large but legal input each still takes in bounded time (issue 14, item 6)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from arcloop.commands import fit as fit_cmd
+from arcloop.config.part import MAX_SEGMENTS
+from arcloop.config.schema import ConfigError
+from arcloop.inform import check_text
+from arcloop.inform.validate import ValidationConfig
+
+REPO = Path(__file__).resolve().parents[3]
+
+
+def _arcloop(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "arcloop", *args], capture_output=True, text=True, timeout=60)
+
+
+def test_a_part_with_more_segments_than_the_limit_is_refused_before_planning(tmp_path):
+    data = yaml.safe_load((REPO / "config" / "parts" / "bent_tube_90.yaml").read_text())
+    data["path"]["segments"] = 100_000_000
+    part = tmp_path / "huge.yaml"
+    part.write_text(yaml.safe_dump(data))
+    r = _arcloop("config", "check", str(part))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert f"path.segments: 100000000 is more than {MAX_SEGMENTS}" in r.stderr and str(part) in r.stderr
+    data["path"]["segments"] = MAX_SEGMENTS          # the limit itself is a legal part
+    part.write_text(yaml.safe_dump(data))
+    assert _arcloop("config", "check", str(part)).returncode == 0
+
+
+def test_a_million_line_job_is_refused_as_too_long_without_being_parsed():
+    head = ["/JOB", "//NAME BIG", "//POS", "///NPOS 0,0,0,0,0,0", "//INST", "///DATE 2026/12/15 10:00",
+            "///ATTR SC,RW", "///GROUP1 RB1", "NOP"]
+    text = "\r\n".join(head + ["TIMER T=0.01"] * 1_000_000 + ["END"]) + "\r\n"
+    r = check_text(text, "BIG.JBI")
+    assert not r.ok and r.job is None
+    (issue,) = r.issues
+    assert issue.code == "too-long" and "1000010 lines" in issue.message and "not parsed" in issue.message
+    # just over the per-job limit: parsed, and still too long (with the same count)
+    cfg = ValidationConfig()
+    text = "\r\n".join(head + ["TIMER T=0.01"] * cfg.max_lines + ["END"]) + "\r\n"
+    r = check_text(text, "LONG.JBI", cfg)
+    assert r.job is not None and any(i.code == "too-long" and f"{cfg.max_lines + 10} lines" in i.message
+                                     for i in r.issues)
+
+
+def test_fit_refuses_more_rows_than_its_limit_naming_the_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(fit_cmd, "MAX_ROWS", 10)
+    csv = tmp_path / "pairs.csv"
+    csv.write_text("speed,height\n" + "".join(f"{3 + i},{2.0 - 0.05 * i}\n" for i in range(11)))
+    with pytest.raises(ConfigError, match=r"pairs\.csv: 11 rows, more than the 10 a fit takes"):
+        fit_cmd.read_pairs(csv, None, None)
+    csv.write_text("speed,height\n" + "".join(f"{3 + i},{2.0 - 0.05 * i}\n" for i in range(10)))
+    assert len(fit_cmd.read_pairs(csv, None, None).v) == 10
