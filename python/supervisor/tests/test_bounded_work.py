@@ -59,3 +59,18 @@ def test_fit_refuses_more_rows_than_its_limit_naming_the_file(tmp_path, monkeypa
         fit_cmd.read_pairs(csv, None, None)
     csv.write_text("speed,height\n" + "".join(f"{3 + i},{2.0 - 0.05 * i}\n" for i in range(10)))
     assert len(fit_cmd.read_pairs(csv, None, None).v) == 10
+
+
+@pytest.mark.parametrize("option, value, message", [
+    ("--time-scale", "-1", "--time-scale: expected 0.1..1000"), ("--time-scale", "nan", "--time-scale: expected"),
+    ("--fps", "0", "--fps: expected 1..1000"), ("--seed", "-3", "--seed: expected 0.."),
+    ("--beta", "nan", "beta: expected a finite number"), ("--v-min", "17", "must be above v_min_mm_s = 17.0")])
+def test_a_bad_build_option_is_one_line_and_exit_2_before_anything_starts(tmp_path, option, value, message):
+    out = tmp_path / "b"
+    extra = ["--v-max", "3"] if option == "--v-min" else []
+    r = _arcloop("build", str(REPO / "config" / "parts" / "bent_tube_45.yaml"), option, value, *extra, "--layers", "2",
+                 "--out", str(out), "--no-live")
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1, r.stderr
+    assert not out.exists()                                      # nothing planned, nothing started

@@ -87,12 +87,16 @@ def run(args: argparse.Namespace) -> int:
         if args.layers is not None and args.layers < 1:
             print("arcloop build: error: --layers must be >= 1", file=sys.stderr)
             return 2
+        twin = TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
+                           config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults)
+        if args.cell == "twin" and twin.problems():   # checked before planning or starting anything
+            for problem in twin.problems():
+                print(f"arcloop build: error: {problem}", file=sys.stderr)
+            return 2
         opts = BuildOptions(part=args.part, out=Path(args.out), cell=args.cell, model=args.model, layers=args.layers,
                             loop={"mode": args.mode, "beta": args.beta, "v_min_mm_s": args.v_min,
                                   "v_max_mm_s": args.v_max},
-                            twin=TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
-                                             config=args.config if args.config != DEFAULT_CELL_CONFIG else None,
-                                             faults=faults),
+                            twin=twin,
                             dry_run=args.dry_run, reweld_aborted=args.reweld_aborted, live=live)
     try:
         return Build(opts, resume=bool(args.resume), json_output=args.json).run()

@@ -87,7 +87,6 @@ class Build:
     def prepare(self) -> Prepared:
         """A new build plans the part and creates the store; a resumed one reads both back."""
         o = self.opts
-        o.out.mkdir(parents=True, exist_ok=True)
         store_path, plan_path = o.out / "build.sqlite", o.out / "plan.npz"
         if self.resume:
             store = BuildStore.open(store_path)
@@ -111,6 +110,7 @@ class Build:
         problems = plan.problems(limit=5)
         if problems:
             raise Paused("the plan has unreachable points: " + "; ".join(problems))
+        o.out.mkdir(parents=True, exist_ok=True)   # only once every option, the part and the plan hold
         plan.save(plan_path)
         store = BuildStore.create(store_path, {"part": str(o.part), "model_name": process.name, "mode": settings.mode,
                                                "options": o.to_dict(), "loop_settings": schema.to_dict(settings),

@@ -42,6 +42,21 @@ class TwinOptions:
     faults: list[str] = field(default_factory=list)   #: KIND@LAYER faults to inject (arcloop.twin.faults)
     config: str | None = None    #: the twin's cell YAML (default config/cell.yaml; config/cells/twin_stock.yaml: HSES + GenICam)
 
+    def problems(self) -> list[str]:
+        """What is wrong with these options (each naming its command-line option), before anything starts."""
+        import math
+
+        out = []
+        if not (math.isfinite(self.time_scale) and 0.1 <= self.time_scale <= 1000.0):
+            out.append(f"--time-scale: expected 0.1..1000 controller seconds per wall second, got {self.time_scale}")
+        if not (math.isfinite(self.fps) and 1.0 <= self.fps <= 1000.0):
+            out.append(f"--fps: expected 1..1000 frames per controller second, got {self.fps}")
+        if not 0 <= self.seed < 2**32:
+            out.append(f"--seed: expected 0..{2**32 - 1}, got {self.seed}")
+        if self.config is not None and not repo_path(self.config).is_file():
+            out.append(f"--config: {self.config}: no such file")
+        return out
+
 
 class ControllerLink:
     """The sequencer's controller: check it is fit to start, upload a layer's jobs, run one job and say how
