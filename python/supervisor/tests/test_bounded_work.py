@@ -74,3 +74,37 @@ def test_a_bad_build_option_is_one_line_and_exit_2_before_anything_starts(tmp_pa
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1, r.stderr
     assert not out.exists()                                      # nothing planned, nothing started
+
+
+def test_bad_files_and_folders_are_one_line_errors(tmp_path):
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(b"\x7fELF\x02\x01\x01\x00\xff\xfe\x00")
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "build.sqlite").write_bytes(b"not a database at all, just bytes" * 10)
+    part = str(REPO / "config" / "parts" / "bent_tube_45.yaml")
+    cases = [(("config", "check", str(empty)), "empty file, expected a YAML mapping"),
+             (("config", "check", str(binary)), "line 1: not UTF-8 text"),
+             (("build", part, "--config", str(empty), "--out", str(tmp_path / "b1"), "--no-live"), "empty file"),
+             (("build", part, "--out", str(afile), "--no-live"), "is a file, expected a folder"),
+             (("build", part, "--out", str(afile / "sub"), "--no-live"), "is a file, expected a folder"),
+             (("report", str(corrupt)), "cannot open the build store (SQLite: file is not a database)")]
+    for args, message in cases:
+        r = _arcloop(*args)
+        assert r.returncode == 2, (args, r.stderr)
+        assert message in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
+        assert len([ln for ln in r.stderr.splitlines() if ln.strip()]) == 1, (args, r.stderr)
+    assert not (tmp_path / "b1").exists()
+
+
+def test_the_daemon_does_not_start_on_an_empty_config(tmp_path):
+    from arcloop.util.paths import daemon_executable
+
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("\n")
+    r = subprocess.run([str(daemon_executable()), "--config", str(empty)], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "empty file, expected a YAML mapping" in r.stderr

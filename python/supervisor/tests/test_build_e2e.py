@@ -164,7 +164,7 @@ def test_refuses_a_second_build_in_the_same_folder_and_bad_arguments(tmp_path):
     out.mkdir()
     (out / "build.sqlite").write_bytes(b"")
     r = _build(str(PART), "--out", str(out))
-    assert r.returncode == 2 and "exists already" in r.stderr
+    assert r.returncode == 2 and "holds a build already (continue it with --resume)" in r.stderr
     r = _build("--resume", str(tmp_path / "nothing"))
     assert r.returncode == 2 and "no build store" in r.stderr
     r = _build(str(PART))

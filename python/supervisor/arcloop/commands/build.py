@@ -48,6 +48,36 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(only after inspecting the part; the twin re-welds without asking)")
 
 
+def _cell_problems(cell_yaml: str) -> list[str]:
+    """A real cell's YAML loads and validates (the connection is tried later, before any job)."""
+    from arcloop.config.cell import load_cell_config
+    from arcloop.config.schema import ConfigError
+
+    try:
+        load_cell_config(cell_yaml)
+    except ConfigError as e:
+        return [str(e)]
+    return []
+
+
+def _out_problem(out: Path) -> str | None:
+    """Why ``out`` cannot be a new build folder (None if it can): checked before anything is planned."""
+    import os
+
+    if out.exists() and not out.is_dir():
+        return "is a file, expected a folder for the build"
+    if (out / "build.sqlite").exists():
+        return "holds a build already (continue it with --resume)"
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        return f"{parent} is a file, expected a folder"
+    if not os.access(parent, os.W_OK | os.X_OK):
+        return f"{parent} is not writable"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
 
@@ -84,13 +114,18 @@ def run(args: argparse.Namespace) -> int:
         if not args.part or not args.out:
             print("arcloop build: error: PART and --out are required (or --resume DIR)", file=sys.stderr)
             return 2
+        out_problem = _out_problem(Path(args.out))
+        if out_problem:
+            print(f"arcloop build: error: --out {args.out}: {out_problem}", file=sys.stderr)
+            return 2
         if args.layers is not None and args.layers < 1:
             print("arcloop build: error: --layers must be >= 1", file=sys.stderr)
             return 2
         twin = TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
                            config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults)
-        if args.cell == "twin" and twin.problems():   # checked before planning or starting anything
-            for problem in twin.problems():
+        problems = twin.problems() if args.cell == "twin" else _cell_problems(args.cell)
+        if problems:   # checked before planning or starting anything
+            for problem in problems:
                 print(f"arcloop build: error: {problem}", file=sys.stderr)
             return 2
         opts = BuildOptions(part=args.part, out=Path(args.out), cell=args.cell, model=args.model, layers=args.layers,

@@ -155,14 +155,17 @@ def read_yaml(path: str | Path) -> dict:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(f"{p}: cannot read: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        line = p.read_bytes()[: e.start].count(b"\n") + 1
+        raise ConfigError(f"{p}: line {line}: not UTF-8 text (a binary file?)") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         line = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}:{line} invalid YAML: {getattr(e, 'problem', e)}") from None
-    if data is None:
-        data = {}
+    if data is None:   # an empty file must not stand for "all defaults": nothing would say what it configures
+        raise ConfigError(f"{p}: empty file, expected a YAML mapping of settings")
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: expected a mapping at the top level, got {type(data).__name__}")
     return data

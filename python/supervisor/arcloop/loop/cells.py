@@ -53,8 +53,16 @@ class TwinOptions:
             out.append(f"--fps: expected 1..1000 frames per controller second, got {self.fps}")
         if not 0 <= self.seed < 2**32:
             out.append(f"--seed: expected 0..{2**32 - 1}, got {self.seed}")
-        if self.config is not None and not repo_path(self.config).is_file():
-            out.append(f"--config: {self.config}: no such file")
+        if self.config is not None:
+            if not repo_path(self.config).is_file():
+                out.append(f"--config: {self.config}: no such file")
+            else:
+                from arcloop.config.schema import ConfigError
+
+                try:
+                    load_cell_config(repo_path(self.config))
+                except ConfigError as e:
+                    out.append(str(e))
         return out
 
 

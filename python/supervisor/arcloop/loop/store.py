@@ -125,10 +125,14 @@ class BuildStore:
         p = Path(path)
         if not p.is_file():
             raise StoreError(f"{p}: no build store here")
-        store = cls(p, cls._connect(p))
+        try:
+            store = cls(p, cls._connect(p))
+        except sqlite3.DatabaseError as e:   # not SQLite at all, or a read-only folder for the WAL
+            raise StoreError(f"{p}: cannot open the build store (SQLite: {e})") from None
         try:
             store.meta("schema_version")
         except (sqlite3.DatabaseError, KeyError) as e:
+            store.close()
             raise StoreError(f"{p}: not an arcloop build store ({e})") from None
         return store
 
