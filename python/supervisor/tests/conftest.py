@@ -64,7 +64,7 @@ def watched_build(tmp_path_factory):
     out = tmp_path_factory.mktemp("watched") / "build"
     port = free_tcp_port()
     proc = subprocess.Popen([sys.executable, "-m", "arcloop", "build", str(PART), "--cell", "twin", "--out", str(out),
-                             "--layers", "3", "--time-scale", "100", "--live-port", str(port), "--json"],
+                             "--layers", "3", "--time-scale", "30", "--live-port", str(port), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     result: dict = {}
     client = threading.Thread(target=lambda: result.update(

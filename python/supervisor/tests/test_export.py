@@ -51,7 +51,8 @@ def _check(rows: list[dict], db) -> None:
         assert r["reading_count"] == n
         assert math.isclose(r["commanded_speed_mm_s"], v_cmd[r["layer"]][r["segment"]], abs_tol=1e-12)
         assert math.isclose(r["true_height_mm"], truth[r["layer"]][r["segment"]], abs_tol=1e-12)
-        assert math.isclose(r["measured_height_mm"] - r["desired_height_mm"], r["error_mm"], abs_tol=1e-9)
+        if h is not None:
+            assert math.isclose(r["measured_height_mm"] - r["desired_height_mm"], r["error_mm"], abs_tol=1e-9)
 
 
 def test_parquet_export_matches_the_store(watched_build, tmp_path):

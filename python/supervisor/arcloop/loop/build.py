@@ -213,7 +213,11 @@ class Build:
             try:
                 tst = cell.twin.status()
                 store.set_meta("twin_status", tst)
-                store.set_meta("speedup_over_real_time", float(tst["sim_time_s"]) / wall_s if wall_s > 0 else None)
+                # over every session of the build (a resumed twin's controller clock starts again at 0)
+                sim_s = float(store.meta("sim_s", 0.0)) + float(tst["sim_time_s"])
+                store.set_meta("sim_s", sim_s)
+                total_wall = float(store.meta("wall_s", 0.0))
+                store.set_meta("speedup_over_real_time", sim_s / total_wall if total_wall > 0 else None)
             except Exception as e:
                 log.warning("no final twin status: %s", e)
 
@@ -293,6 +297,10 @@ class Build:
     def run(self) -> int:
         """prepare -> open the cell -> run the layers -> finish. 0 done, 3 paused, 1 partial."""
         p = self.prepare()
+        if self.resume and p.store.first_incomplete_layer() is None:
+            # a finished build: nothing to weld, no cell to open; its figures stay as they were
+            log.info("%s: every layer is built already; nothing to resume", self.opts.out)
+            return self.finish(p, "complete")
         cell: Cell | None = None
         outcome = "failed"
         try:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from arcloop.loop.store import connect_readonly
 from arcloop.util.atomic import write_bytes
 
 #: (name, arrow type name) of every column, in order
@@ -59,8 +60,7 @@ def _connect_ro(build_dir: Path) -> sqlite3.Connection:
     if not db.is_file():
         raise ExportError(f"{build_dir}: not a build folder (no build.sqlite)")
     try:
-        # as_uri: a folder name with '?', '#' or spaces stays one path
-        conn = sqlite3.connect(f"{db.resolve().as_uri()}?mode=ro", uri=True, timeout=10.0)
+        conn = connect_readonly(db)
         conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         conn.execute("SELECT layer FROM plan_layers LIMIT 1").fetchone()
     except sqlite3.DatabaseError as e:

@@ -199,15 +199,18 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
 
 
 def write_report(build_dir: str | Path, plots: bool = True,
-                 tolerance_mm: float = DEFAULT_TOLERANCE_MM) -> dict[str, Any]:
+                 tolerance_mm: float = DEFAULT_TOLERANCE_MM, out_dir: str | Path | None = None) -> dict[str, Any]:
+    """report.json (+ plots) of the build in ``build_dir``, written to ``out_dir`` (default: the build
+    folder). The store is opened read-only: a report never changes a build, and works on read-only media."""
     build_dir = Path(build_dir)
-    with BuildStore.open(build_dir / "build.sqlite") as store:
+    out = Path(out_dir) if out_dir is not None else build_dir
+    with BuildStore.open(build_dir / "build.sqlite", readonly=True) as store:
         data = layer_errors(store)
         summary = summarize(store, data)
         summary["tolerance_mm"] = tolerance_mm
         summary["layers_over_tolerance"] = [entry["index"] for entry in summary["layers"]
                                             if entry["rmse_mm"] is not None and entry["rmse_mm"] > tolerance_mm]
         if plots:
-            summary["plots"] = _plots(store, data, summary, build_dir, tolerance_mm)
-    atomic_write_bytes(build_dir / "report.json", json.dumps(summary, indent=2).encode())
+            summary["plots"] = _plots(store, data, summary, out, tolerance_mm)
+    atomic_write_bytes(out / "report.json", json.dumps(summary, indent=2).encode())
     return summary

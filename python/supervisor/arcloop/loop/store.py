@@ -81,6 +81,20 @@ class LayerRecord:
     completed_at: float | None
 
 
+def connect_readonly(path: str | Path) -> sqlite3.Connection:
+    """A connection to the store at ``path`` that cannot write it (reports, exports). ``mode=ro`` first;
+    on read-only media a WAL database cannot make its -shm file, so it is then opened as immutable
+    (nothing may write it meanwhile: a build on read-only media is finished). The URI from as_uri keeps a
+    folder name with '?', '#' or spaces one path."""
+    uri = Path(path).resolve().as_uri()
+    try:
+        conn = sqlite3.connect(f"{uri}?mode=ro", uri=True, isolation_level=None, timeout=10.0)
+        conn.execute("SELECT count(*) FROM sqlite_master").fetchone()
+        return conn
+    except sqlite3.OperationalError:
+        return sqlite3.connect(f"{uri}?immutable=1", uri=True, isolation_level=None)
+
+
 class BuildStore:
     """A build's SQLite file. Open with ``BuildStore.create`` or ``BuildStore.open``."""
 
@@ -120,13 +134,18 @@ class BuildStore:
                 db.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v)))
         return self
 
+    @staticmethod
+    def _connect_readonly(path: Path) -> sqlite3.Connection:
+        return connect_readonly(path)
+
     @classmethod
-    def open(cls, path: str | Path) -> "BuildStore":
+    def open(cls, path: str | Path, readonly: bool = False) -> "BuildStore":
+        """The store at ``path``; ``readonly``: a connection that cannot write (reports, exports)."""
         p = Path(path)
         if not p.is_file():
             raise StoreError(f"{p}: no build store here")
         try:
-            store = cls(p, cls._connect(p))
+            store = cls(p, cls._connect_readonly(p) if readonly else cls._connect(p))
         except sqlite3.DatabaseError as e:   # not SQLite at all, or a read-only folder for the WAL
             raise StoreError(f"{p}: cannot open the build store (SQLite: {e})") from None
         try:
