@@ -70,6 +70,51 @@ def _fsync_rename(tmp: Path, final: Path) -> None:
         os.close(dfd)
 
 
+def disk_reserve_bytes(folder: Path) -> int:
+    """Free space the recording leaves on ``folder``'s file system for the build store: 256 MiB, or a
+    quarter of a small file system."""
+    st = os.statvfs(folder)
+    return int(min(256 * 2**20, 0.25 * st.f_blocks * st.f_frsize))
+
+
+def disk_free_bytes(folder: Path) -> int:
+    st = os.statvfs(folder)
+    return int(st.f_bavail * st.f_frsize)
+
+
+class SpaceGuard:
+    """Stops the recording before it takes the space the build store needs: every ``period_s`` it checks
+    the free space of the build folder and, below :func:`disk_reserve_bytes`, calls ``stop`` once. The
+    store holds what matters; the recording is extra."""
+
+    def __init__(self, folder: Path, stop: Any, period_s: float = 0.5) -> None:
+        import threading
+
+        self.folder, self._stop_recording, self.period_s = folder, stop, period_s
+        self.reserve = disk_reserve_bytes(folder)
+        self.tripped = False
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="live-space-guard", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._done.wait(self.period_s):
+            try:
+                free = disk_free_bytes(self.folder)
+            except OSError:
+                continue
+            if free < self.reserve:
+                self.tripped = True
+                log.warning("recording stopped: %s has %.1f MB free, less than the %.1f MB kept for the build "
+                            "store", self.folder, free / 1e6, self.reserve / 1e6)
+                self._stop_recording()
+                return
+
+    def close(self) -> None:
+        self._done.set()
+        self._thread.join(2.0)
+
+
 @dataclass
 class LiveSession:
     settings: LiveConfig
@@ -84,6 +129,9 @@ class LiveSession:
     _publishers: dict[str, Any] = field(default_factory=dict)
     #: the foxglove-sdk contexts: a context that is garbage-collected closes its channels
     _contexts: list[Any] = field(default_factory=list)
+    _guard: SpaceGuard | None = None
+    #: why the recording stopped before the build ended ("" if it did not)
+    recording_stopped: str = ""
 
     @classmethod
     def start(cls, out: Path, cfg: LiveConfig, opts: LiveOptions | None = None, name: str = "arcloop") -> "LiveSession":
@@ -106,6 +154,7 @@ class LiveSession:
             sess._publishers["record"] = pub
             # deeper than the live queue: a recording should lose nothing a loaded host can catch up on
             sess.queues["record"] = Queued(pub, "record", maxsize=1024, frame_every=s.record_frame_every)
+            sess._guard = SpaceGuard(out, sess._stop_recording)
         if s.enabled:
             ctx = foxglove.Context()
             sess._contexts.append(ctx)
@@ -124,6 +173,26 @@ class LiveSession:
                       file=sys.stderr)
         sess.observer = Guarded(list(sess.queues.values()))
         return sess
+
+    def _stop_recording(self) -> None:
+        """The disk is nearly full: no more messages to the recording; its file is closed as it is."""
+        import threading
+
+        q = self.queues.get("record")
+        if q is not None:
+            q.frame_every = 0   # nothing large from now on
+        writer, self._writer = self._writer, None
+        self.recording_stopped = "the build folder's disk is nearly full"
+        if writer is not None:
+            # closing flushes what is buffered; in a thread of its own, so a full disk never blocks the guard
+            threading.Thread(target=self._close_writer, args=(writer,), daemon=True).start()
+
+    def _close_writer(self, writer: Any) -> None:
+        try:
+            writer.close()
+            _fsync_rename(self._tmp, self.recording)
+        except Exception as e:  # noqa: BLE001 - the partial .tmp stays, readable up to its last chunk
+            log.warning("the recording %s could not be closed (%s); its .tmp holds what was written", self._tmp, e)
 
     @property
     def port(self) -> int | None:
@@ -151,11 +220,15 @@ class LiveSession:
 
     def close(self) -> dict[str, Any]:
         """Stops the feeds, drains the queues, closes the recording (renamed in place) and the server."""
+        if self._guard is not None:
+            self._guard.close()
         for f in self._feeds:
             f.close()
         for q in self.queues.values():
             q.close()
         stats = self.stats()
+        if self.recording_stopped:
+            stats["recording_stopped"] = self.recording_stopped
         if self._writer is not None:
             try:
                 self._writer.close()

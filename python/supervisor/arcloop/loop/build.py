@@ -8,6 +8,7 @@ control law, job writer and daemon link run the layers.
 from __future__ import annotations
 
 import json
+import sqlite3
 import logging
 import sys
 import time
@@ -238,6 +239,22 @@ class Build:
             print_summary(f"build {outcome}", result)
         return 0 if outcome in ("complete", "stopped") else 1
 
+    def disk_full(self, p: Prepared, e: BaseException) -> int:
+        """The build folder's disk is full: a pause (exit 3), recorded if the store can still take it."""
+        why = (f"the disk of {self.opts.out} is full ({e}): the robot was stopped (HOLD, servo off); free space, "
+               f"then resume")
+        print(f"\narcloop build: paused: {why}\n  to go on once there is space: arcloop build --resume "
+              f"{self.opts.out}", file=sys.stderr)
+        try:
+            p.store.event("pause", why)
+        except Exception:  # noqa: BLE001 - a full disk may refuse even this; the message above says it
+            pass
+        try:
+            p.store.close()
+        except Exception:  # noqa: BLE001
+            pass
+        return 3
+
     def paused(self, p: Prepared, why: Paused) -> int:
         print(f"\narcloop build: paused: {why}\n  to go on once it is safe: arcloop build --resume {self.opts.out}",
               file=sys.stderr)
@@ -307,6 +324,16 @@ class Build:
             cell = self.open_cell(p)
             self.start_live(p, cell)
             outcome = self.run_layers(p, cell)
+        except (sqlite3.OperationalError, OSError) as e:
+            if not _disk_full(e):
+                raise
+            # the sequencer stopped the robot on the way out (HOLD, servo off); the store has every step
+            # committed before the failed one
+            self.stop_live(p, "paused")
+            if cell is not None:
+                cell.close()
+                cell = None
+            return self.disk_full(p, e)
         except Paused as why:
             self.stop_live(p, "paused")
             if cell is not None:
@@ -318,6 +345,15 @@ class Build:
             if cell is not None:
                 cell.close()
         return self.finish(p, outcome)
+
+
+def _disk_full(e: BaseException) -> bool:
+    """SQLite's "database or disk is full" or an ENOSPC / EDQUOT write."""
+    import errno
+
+    if isinstance(e, sqlite3.OperationalError):
+        return "full" in str(e).lower()
+    return isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT)
 
 
 def calibrate_height_offset(store: BuildStore, plan: Plan, i: int) -> None:
