@@ -108,3 +108,36 @@ def test_the_daemon_does_not_start_on_an_empty_config(tmp_path):
     empty.write_text("\n")
     r = subprocess.run([str(daemon_executable()), "--config", str(empty)], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "empty file, expected a YAML mapping" in r.stderr
+
+
+def test_a_controller_that_is_not_a_dx200_is_a_recorded_pause_without_its_bytes(tmp_path):
+    """An HTTP server where the controller should be: a one-line pause naming the controller, no traceback,
+    none of its bytes on the terminal, nothing sent; the build folder resumes once the cell answers."""
+    import http.server
+    import threading
+
+    from arcloop.loop.store import BuildStore
+    from arcloop.util.netutil import free_tcp_port
+
+    httpd = http.server.HTTPServer(("127.0.0.1", 0), http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    try:
+        data = yaml.safe_load((REPO / "config" / "cell.yaml").read_text())
+        data["controller"].update({"kind": "dx200", "command_port": httpd.server_port,
+                                   "ftp_port": httpd.server_port, "timeout_s": 1.0})
+        data["zenoh"] = {"mode": "peer", "listen": [], "connect": [f"tcp/127.0.0.1:{free_tcp_port()}"],
+                         "multicast_scouting": False}
+        data["urdf"] = str(REPO / "urdf" / "cell.urdf")
+        cell = tmp_path / "cell.yaml"
+        cell.write_text(yaml.safe_dump(data))
+        out = tmp_path / "b"
+        r = _arcloop("build", str(REPO / "config" / "parts" / "bent_tube_45.yaml"), "--cell", str(cell), "--layers",
+                     "2", "--out", str(out), "--no-live")
+    finally:
+        httpd.shutdown()
+    assert r.returncode == 3, r.stderr
+    assert f"paused: the cell {cell} could not be opened" in r.stderr and "nothing was sent" in r.stderr
+    assert "Traceback" not in r.stderr and "HTTP/" not in r.stderr and "<html" not in r.stderr.lower()
+    with BuildStore.open(out / "build.sqlite", readonly=True) as store:
+        assert any("could not be opened" in e["message"] for e in store.events("pause"))
+        assert not store.events("job_sent")

@@ -127,9 +127,20 @@ class Build:
 
     # ---- 2. open the cell ------------------------------------------------------------------
     def open_cell(self, p: Prepared) -> Cell:
+        """The cell (twin or real), or Paused naming why it could not be opened: nothing was sent to the
+        controller then, and the build resumes from its store once the cell answers."""
+        from arcloop.daemon.process import DaemonError
+        from arcloop.dx200.client import Dx200Error
+
         twin_state = p.store.twin_state()
-        return open_cell(self.opts.cell, self.opts.out / "run", p.plan_path,
-                         twin_state[1] if twin_state else None, self.opts.twin)
+        try:
+            return open_cell(self.opts.cell, self.opts.out / "run", p.plan_path,
+                             twin_state[1] if twin_state else None, self.opts.twin)
+        except (Dx200Error, DaemonError, OSError, RuntimeError, ValueError) as e:
+            log.debug("the cell could not be opened", exc_info=True)
+            where = "the twin" if self.opts.cell == "twin" else f"the cell {self.opts.cell}"
+            raise Paused(f"{where} could not be opened: {e}; nothing was sent to the controller "
+                         f"(logs in {self.opts.out / 'run'})") from None
 
     # ---- 3. run the layers -----------------------------------------------------------------
     def run_layers(self, p: Prepared, cell: Cell) -> str:
