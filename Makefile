@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test`. Both set up what is missing first.
-.PHONY: setup build test demo bench clean
+.PHONY: setup build test demo bench faults clean
 
 setup:
 	@bash tools/setup.sh
@@ -14,6 +14,11 @@ demo: setup
 
 bench: setup
 	@bash tools/bench.sh
+
+# The long fault-injection suite, outside `make test`'s budget: SIGKILL of the supervisor, the daemon and
+# the twin at random layers, 20 trials each, resumed to the end (docs/reliability.md). ~30-60 min.
+faults: setup
+	@.venv/bin/python tools/kill_trials.py --trials 20 --layers 5 --out out/kill_trials
 
 clean:
 	rm -rf build
