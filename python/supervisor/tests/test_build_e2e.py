@@ -119,6 +119,14 @@ def test_closed_loop_build_against_the_twin(tmp_path):
         assert entry["rmse_mm"] == pytest.approx(float(np.sqrt(np.mean(e ** 2))), rel=1e-9)
         assert entry["max_abs_error_mm"] == pytest.approx(float(np.max(np.abs(e))), rel=1e-9)
     assert report["final_rmse_mm"] == report["layers"][-1]["rmse_mm"]
+    # The truth next to it: the plant's surface after the last layer against the plan, in the report and in
+    # the build's JSON line.
+    with sqlite3.connect(db) as c:
+        h_d_last = np.array(json.loads(c.execute("SELECT h_d FROM plan_layers WHERE layer = 4").fetchone()[0]))
+    true_last = float(np.sqrt(np.mean((truth[-1] - h_d_last) ** 2)))
+    assert report["true_final_rmse_mm"] == pytest.approx(true_last, rel=1e-9)
+    assert summary["true_final_rmse_mm"] == report["true_final_rmse_mm"]
+    assert summary["true_max_rmse_mm"] == report["true_max_rmse_mm"] >= report["true_final_rmse_mm"]
     # The closed loop holds the error near the model error (the real CH run: ~0.6 mm).
     assert report["max_rmse_mm"] < 2.0
     for png in ("rmse_per_layer.png", "error_map.png", "speed_profiles.png", "shape.png"):

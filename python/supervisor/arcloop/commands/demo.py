@@ -48,7 +48,11 @@ def run(args: argparse.Namespace) -> int:
     report = json.loads((out / "report.json").read_text())
     print()
     print(f"  layers built        {report['completed_layers']} of {report['planned_layers']}")
-    print(f"  final-layer RMSE    {report['final_rmse_mm']:.3f} mm   (max over layers {report['max_rmse_mm']:.3f} mm)")
+    print(f"  final-layer RMSE    {report['final_rmse_mm']:.3f} mm   (max over layers {report['max_rmse_mm']:.3f} mm)"
+          "   measured by the camera chain")
+    if report.get("true_final_rmse_mm") is not None:
+        print(f"  true final RMSE     {report['true_final_rmse_mm']:.3f} mm   (max over layers "
+              f"{report['true_max_rmse_mm']:.3f} mm)   the twin's part against the plan")
     print(f"  jobs sent           {report['jobs_sent']}   frames processed {report['frames_processed']}")
     sp = report.get("speedup_over_real_time")
     print(f"  wall time           {wall:.0f} s   twin speed-up over real time {sp:.0f}x" if sp else

@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"arcloop report: error: {e}", file=sys.stderr)
         return 2
     brief = {k: summary.get(k) for k in ("planned_layers", "completed_layers", "max_rmse_mm", "final_rmse_mm",
-                                         "jobs_sent", "mode", "model", "tolerance_mm",
+                                         "true_max_rmse_mm", "true_final_rmse_mm", "jobs_sent", "mode", "model", "tolerance_mm",
                                          "layers_over_tolerance")}
     if args.json:
         print(json.dumps({**brief, "report": f"{args.dir}/report.json", "plots": summary.get("plots", [])}))

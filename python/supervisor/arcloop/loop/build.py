@@ -223,7 +223,8 @@ class Build:
         p.store.close()
         result = {"outcome": outcome, "out": str(self.opts.out), "layers": summary["completed_layers"],
                   "planned_layers": summary["planned_layers"], "final_rmse_mm": summary["final_rmse_mm"],
-                  "max_rmse_mm": summary["max_rmse_mm"], "jobs_sent": summary["jobs_sent"],
+                  "max_rmse_mm": summary["max_rmse_mm"], "true_final_rmse_mm": summary["true_final_rmse_mm"],
+                  "true_max_rmse_mm": summary["true_max_rmse_mm"], "jobs_sent": summary["jobs_sent"],
                   "speedup_over_real_time": summary.get("speedup_over_real_time"),
                   "recording": (self.live_stats or {}).get("recording")}
         if self.json_output:

@@ -5,6 +5,7 @@ build, finished, stopped or crashed. Files are written atomically.
 """
 from __future__ import annotations
 
+import io
 import json
 import logging
 import math
@@ -19,9 +20,30 @@ from arcloop.loop.store import BuildStore
 log = logging.getLogger("arcloop.report")
 
 
+def true_heights(store: BuildStore) -> dict[int, np.ndarray]:
+    """The twin's true per-segment surface after each welded layer (layer -> heights, mm, the plan's
+    flattened frame): the last row of the plant's ``history`` in the state saved after that layer.
+    Empty on a real cell (no twin state) and for dry-run layers (nothing welded, no state saved). A state
+    that cannot be read is skipped with a warning: the measured figures stand without it."""
+    out: dict[int, np.ndarray] = {}
+    for layer, blob in store.twin_states():
+        try:
+            with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+                hist = np.asarray(z["history"], float)
+        except Exception as e:
+            log.warning("layer %d: the twin state saved after it cannot be read (%s): no true heights", layer, e)
+            continue
+        if hist.ndim == 2 and hist.shape[0]:
+            out[layer] = hist[-1]
+    return out
+
+
 def layer_errors(store: BuildStore) -> dict[str, Any]:
-    """Per completed layer: planned heights, measured heights, errors, commanded speeds."""
-    out: dict[str, Any] = {"index": [], "h_d": [], "h": [], "e": [], "v": [], "dh_target": []}
+    """Per completed layer: planned heights, measured heights, errors, commanded speeds and, on the
+    twin, the true heights (``h_true``, NaN where no twin state exists) and true errors (``e_true``)."""
+    out: dict[str, Any] = {"index": [], "h_d": [], "h": [], "e": [], "v": [], "dh_target": [],
+                           "h_true": [], "e_true": []}
+    truth = true_heights(store)
     for rec in store.layers():
         if rec.state != "complete":
             continue
@@ -33,6 +55,11 @@ def layer_errors(store: BuildStore) -> dict[str, Any]:
         out["e"].append(hs["error_mm"])
         out["v"].append(rec.v_cmd if rec.v_cmd is not None else np.full(plan["h_d"].shape, np.nan))
         out["dh_target"].append(rec.dh_target if rec.dh_target is not None else np.full(plan["h_d"].shape, np.nan))
+        t = truth.get(rec.layer)
+        if t is None or t.shape != plan["h_d"].shape:
+            t = np.full(plan["h_d"].shape, np.nan)
+        out["h_true"].append(t)
+        out["e_true"].append(t - np.asarray(plan["h_d"], float))
     return out
 
 
@@ -43,17 +70,22 @@ def _finite_or_none(x: float) -> float | None:
 def summarize(store: BuildStore, data: dict[str, Any] | None = None) -> dict[str, Any]:
     data = data if data is not None else layer_errors(store)
     layers = []
-    for i, e, v in zip(data["index"], data["e"], data["v"]):
+    for i, e, v, et in zip(data["index"], data["e"], data["v"], data["e_true"]):
         good = e[np.isfinite(e)]
+        # the truth over every segment: the plant's surface exists where the camera saw nothing
+        true = et if np.isfinite(et).all() else None
         layers.append({
             "index": int(i),
             "rmse_mm": _finite_or_none(float(np.sqrt(np.mean(good ** 2)))) if good.size else None,
             "max_abs_error_mm": _finite_or_none(float(np.max(np.abs(good)))) if good.size else None,
             "measured_segments": int(good.size),
+            "true_rmse_mm": _finite_or_none(float(np.sqrt(np.mean(true ** 2)))) if true is not None else None,
+            "true_max_abs_error_mm": _finite_or_none(float(np.max(np.abs(true)))) if true is not None else None,
             "v_min_mm_s": _finite_or_none(float(np.nanmin(v))) if np.isfinite(v).any() else None,
             "v_max_mm_s": _finite_or_none(float(np.nanmax(v))) if np.isfinite(v).any() else None,
         })
     rmses = [entry["rmse_mm"] for entry in layers if entry["rmse_mm"] is not None]
+    true_rmses = [entry["true_rmse_mm"] for entry in layers if entry["true_rmse_mm"] is not None]
 
     meta = store.meta
     return {
@@ -64,6 +96,10 @@ def summarize(store: BuildStore, data: dict[str, Any] | None = None) -> dict[str
         "layers": layers,
         "max_rmse_mm": max(rmses) if rmses else None,
         "final_rmse_mm": rmses[-1] if rmses else None,
+        # the twin's ground truth (the plant's surface against the plan; None on a real cell): what the
+        # part is, where the two figures above are what the camera chain measured of it
+        "true_max_rmse_mm": max(true_rmses) if true_rmses else None,
+        "true_final_rmse_mm": true_rmses[-1] if true_rmses else None,
         "wall_s": meta("wall_s", 0.0),
         "frames_processed": meta("frames_processed", 0),
         "jobs_sent": sum(1 for ev in store.events("job_sent")),
@@ -108,12 +144,17 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
     # 1. RMS error per layer, from 0, against the tolerance: the one number per layer an engineer judges
     fig, ax = plt.subplots(figsize=(7, 4))
     rmse = np.array([entry["rmse_mm"] if entry["rmse_mm"] is not None else np.nan for entry in summary["layers"]])
-    ax.plot(idx, rmse, "o-", ms=3, label="RMS height error of the layer")
+    ax.plot(idx, rmse, "o-", ms=3, label="RMS height error of the layer, measured")
+    true_rmse = np.array([entry["true_rmse_mm"] if entry.get("true_rmse_mm") is not None else np.nan
+                          for entry in summary["layers"]])
+    if np.isfinite(true_rmse).any():
+        ax.plot(idx, true_rmse, "s-", ms=3, color="C2", lw=1, label="RMS height error, true (twin plant)")
     ax.axhline(tolerance_mm, color="r", ls="--", lw=1, label=f"tolerance {tolerance_mm:g} mm")
     over = np.isfinite(rmse) & (rmse > tolerance_mm)
     if over.any():
         ax.plot(idx[over], rmse[over], "o", color="r", ms=4, label=f"over the tolerance ({int(over.sum())} layers)")
-    top = float(np.nanmax(rmse)) if np.isfinite(rmse).any() else tolerance_mm
+    both = np.concatenate([rmse, true_rmse])
+    top = float(np.nanmax(both)) if np.isfinite(both).any() else tolerance_mm
     ax.set_ylim(0, 1.1 * max(top, tolerance_mm))
     ax.set_xlabel("layer")
     ax.set_ylabel("RMS height error (mm)")
@@ -174,11 +215,15 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
     radius = None if r is None else np.asarray(r, float)
     h_d = np.vstack(data["h_d"])
     h = np.vstack(data["h"])
+    h_true = np.vstack(data["h_true"])
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     if radius is not None and radius.size == h_d.shape[1]:
         for k, name, colour in ((int(np.argmin(radius)), "inner", "C0"), (int(np.argmax(radius)), "outer", "C1")):
             rk = radius[k]
-            for hh, style, lab in ((h[:, k], "o", "as built"), (h_d[:, k], "--", "planned")):
+            curves = [(h[:, k], "o", "as measured"), (h_d[:, k], "--", "planned")]
+            if np.isfinite(h_true[:, k]).any():
+                curves.insert(1, (h_true[:, k], "-", "true (twin plant)"))
+            for hh, style, lab in curves:
                 phi = hh / rk
                 ax.plot(rk * np.cos(phi), rk * np.sin(phi), style, color=colour, ms=3, lw=1,
                         label=f"{name} wall (segment {k}), {lab}")
@@ -188,7 +233,9 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
     else:
         for k in (0, h_d.shape[1] // 2):
             ax.plot(idx, h_d[:, k], "-", label=f"segment {k} planned")
-            ax.plot(idx, h[:, k], "o", ms=2, label=f"segment {k} as built")
+            ax.plot(idx, h[:, k], "o", ms=2, label=f"segment {k} as measured")
+            if np.isfinite(h_true[:, k]).any():
+                ax.plot(idx, h_true[:, k], "-", lw=1, label=f"segment {k} true (twin plant)")
         ax.set_xlabel("layer")
         ax.set_ylabel("height (mm)")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2)

@@ -288,6 +288,11 @@ class BuildStore:
         row = self._db.execute("SELECT layer, state FROM twin_state ORDER BY layer DESC LIMIT 1").fetchone()
         return (row[0], bytes(row[1])) if row else None
 
+    def twin_states(self) -> Iterator[tuple[int, bytes]]:
+        """(layer, the twin part's state saved after that layer was welded), in layer order (twin builds)."""
+        for layer, state in self._db.execute("SELECT layer, state FROM twin_state ORDER BY layer").fetchall():
+            yield int(layer), bytes(state)
+
     # ---- events ------------------------------------------------------------------
     def event(self, kind: str, message: str, layer: int | None = None, data: Any = None) -> None:
         with self._tx() as db:
