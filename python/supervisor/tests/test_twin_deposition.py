@@ -1,5 +1,6 @@
 """The twin deposits what the controller executed: a layer stopped mid-way (HOLD then servo off, as the
-supervisor stops a cell) deposits only the stretch the arc burnt on, in travel order; the base layer is
+supervisor stops a cell) deposits only the stretch the arc burnt on, in travel order, a split layer (parts
+under a parent) too; a move the station slows deposits at the speed executed, not its V=; the base layer is
 deposited from its own job (its speed and the feed of its ASF# number); a job without ARCON deposits
 nothing while the camera keeps streaming. The twin cell runs its real emulator, driven over the DX200
 protocols (FTP, port-80 commands); the camera publishes over Zenoh on loopback."""
@@ -245,3 +246,111 @@ def test_a_dry_run_deposits_nothing_and_the_camera_still_streams(plan):
     assert {h.layer for h in heads} == {layer}
     welding = set(welding_lines(parse_job(dry), plan.n_segments))
     assert len(welding & {h.job_line for h in heads}) > 0.9 * len(welding)   # frames through the whole job
+
+
+def _run_to_end(cell: TwinCell, written, main: str | None = None, files: dict[str, str] | None = None) -> None:
+    with _client(cell) as c:
+        for f, text in (files or written.files).items():
+            c.upload_job(f, text)
+        c.svon(True)
+        c.start(main or written.main)
+        c.wait_until(lambda s: not s.running, 60, 0.02)
+
+
+def test_a_split_layer_held_in_its_second_part_deposits_exactly_what_was_welded(plan):
+    """A layer split into parts under a parent (the arc on across the CALLs): the twin follows the welding
+    moves through the parts; a HOLD in the second part leaves exactly the stretch welded up to there."""
+    layer = 1
+    params = default_plant_params()
+    cell = TwinCell(load_cell_config(REPO / "config/cell.yaml"), plan, params, None, None,
+                    TwinSettings(time_scale=40.0))
+    written = write_layer_job(layer_job_from_plan(plan, layer), WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0,
+                                                                             max_lines=40))
+    parts = sorted(f[:-4] for f in written.files if f[:-4] != written.main)
+    assert len(parts) >= 2, written.files.keys()
+    seg_lines = list(written.segment_lines)                  # (part, line) of each segment, travel order
+    second = [key for key in seg_lines if key[0] == parts[1]]
+    pi, si = plan.traversal(layer)
+    events: list = []
+    cell.emu.on_segment(lambda ev: events.append(ev) if ev.kind == "start" else None)
+    before = cell.plant.segment_heights()
+    cell.emu.start()
+    try:
+        with _client(cell) as c:
+            _upload(c, written)
+            c.svon(True)
+            c.start(written.main)
+            deadline = time.monotonic() + 30
+            while (c.rjseq().job.upper(), c.rjseq().line) not in second[len(second) // 2:]:
+                assert time.monotonic() < deadline
+                time.sleep(0.002)
+            c.hold(True)
+            c.svon(False)
+            st = cell.status()
+            mid = cell.plant.segment_heights()
+    finally:
+        cell.emu.stop()
+    part = st["partial_layers"][str(layer)]
+    assert part["reason"] == "hold" and part["job"].upper() == parts[1] and st["layers"] == 1
+    k = seg_lines.index((part["job"].upper(), part["line"]))   # the move under way, in travel order
+    assert k > len([key for key in seg_lines if key[0] == parts[0]])   # past the first part's moves
+    seg_len = cell.plant.segment_length_mm[si]
+    assert seg_len[:k].sum() <= part["welded_mm"] <= seg_len[:k + 1].sum()
+    assert np.array_equal(mid[si[k + 1:]], before[si[k + 1:]])
+    # exactly the plant's partial layer at the speeds the controller executed (its moves' length / time)
+    by_key = {(ev.job.upper(), ev.line): ev.length_mm / ev.duration_s for ev in events if ev.duration_s > 0}
+    jobs = {name: parse_job(text) for name, text in ((f[:-4], t) for f, t in written.files.items())}
+    v_path = np.empty(plan.n_segments)
+    for j, (name, line) in enumerate(seg_lines):
+        v_path[si[j]] = by_key.get((name, line), jobs[name].instructions[line].motion.speed)
+    ref = _ref_plant(cell, params)
+    ref.deposit_layer(v_path, int(plan.directions[layer]), planned_surface_mm=np.asarray(plan.h_d[0], float),
+                      feed_ipm=160.0, welded_length_mm=part["welded_mm"])
+    np.testing.assert_allclose(mid, ref.segment_heights(), rtol=1e-12)
+
+
+def test_a_move_the_station_slows_deposits_at_the_speed_executed(plan):
+    """A welding move whose time the station's joint speed sets (+MOVJ VJ= far below what V= needs) runs
+    slower than its V=: the twin deposits that segment at the executed speed (TCP length / time)."""
+    layer, k_slow = 2, 10
+    params = default_plant_params()
+    cell = TwinCell(load_cell_config(REPO / "config/cell.yaml"), plan, params, None, None,
+                    TwinSettings(time_scale=100.0))
+    written = write_layer_job(layer_job_from_plan(plan, layer), WRITER)
+    name, line = written.segment_lines[k_slow]
+    text = written.files[name + ".JBI"].splitlines(keepends=True)
+    fl = parse_job("".join(text)).instructions[line].file_line
+    j = fl - 1                                                # file_line counts from 1
+    ec = re.search(r"\+MOVJ (EC\d+) VJ=", text[j])
+    assert ec, text[j]
+    text[j] = re.sub(r"VJ=[0-9.]+", "VJ=0.02", text[j])
+    # the station turns its second axis by 200 pulses in this move (it stands still within a planned layer)
+    for n, ln in enumerate(text):
+        if ln.startswith(ec.group(1) + "="):
+            a, b = ln.split("=")[1].strip().split(",")
+            text[n] = f"{ec.group(1)}={a},{int(b) + 200}\r\n"
+    files = {name + ".JBI": "".join(text)}
+    job = parse_job(files[name + ".JBI"])
+    events: list = []
+    cell.emu.on_segment(lambda ev: events.append(ev) if ev.kind == "start" else None)
+    cell.emu.start()
+    try:
+        _run_to_end(cell, written, files=files)
+    finally:
+        cell.emu.stop()
+    executed = {(e.job.upper(), e.line): e.length_mm / e.duration_s for e in events if e.duration_s > 0}
+    v_cmd = job.instructions[line].motion.speed
+    assert executed[(name, line)] < 0.8 * v_cmd, (executed[(name, line)], v_cmd)   # the station set the time
+    pi, si = plan.traversal(layer)
+    planned = np.asarray(plan.h_d[layer - 1], float)
+    v_job = np.empty(plan.n_segments)
+    v_job[si] = [job.instructions[ln].motion.speed for _, ln in written.segment_lines]
+    v_exec = v_job.copy()
+    v_exec[si] = [executed.get(key, v_job[si[k]]) for k, key in enumerate(written.segment_lines)]
+    exact = _ref_plant(cell, params)
+    exact.deposit_layer(v_exec, int(plan.directions[layer]), planned_surface_mm=planned, feed_ipm=160.0)
+    np.testing.assert_allclose(cell.plant.segment_heights(), exact.segment_heights(), rtol=1e-12)
+    at_v = _ref_plant(cell, params)
+    at_v.deposit_layer(v_job, int(plan.directions[layer]), planned_surface_mm=planned, feed_ipm=160.0)
+    seg = si[k_slow]
+    assert cell.plant.segment_heights()[seg] > at_v.segment_heights()[seg] + 0.1   # slower: a taller bead

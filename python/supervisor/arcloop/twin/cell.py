@@ -41,7 +41,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -91,6 +91,44 @@ def welding_lines(job: Job, n_segments: int) -> list[int] | None:
     return out if len(out) == n_segments else None
 
 
+_PART_OF_SPLIT = re.compile(r"^(.*)_(\d\d)$")
+
+
+def layer_welding_moves(load: Callable[[str], Job], name: str, n_segments: int) -> list[tuple[str, Any]] | None:
+    """The welding moves of the layer whose ARCON ran in job ``name``, in travel order, as (job name upper
+    case, instruction): the MOVL / SMOVL from its ARCON to the ARCOF. A split layer (parts ``<NAME>_01``,
+    ``_02``, ... that the parent ``<NAME>`` CALLs in order, the arc on across the calls; arcloop.inform.writer)
+    is followed from the part with the ARCON through the parent's later CALLs to the part with the ARCOF.
+    ``load``: a job of the controller by name. None when the moves do not fit the part's ``n_segments``."""
+    first = load(name)
+    parts = [first]
+    m = _PART_OF_SPLIT.match(name.upper())
+    if m and "ARCOF" not in (i.op for i in first.instructions):
+        try:
+            parent = load(m.group(1))
+        except Exception:   # no parent on the controller: only this part's moves
+            parent = None
+        calls = [(i.called_job or "").upper() for i in parent.instructions if i.op == "CALL"] if parent else []
+        if name.upper() in calls:
+            for child in calls[calls.index(name.upper()) + 1:]:
+                job = load(child)
+                parts.append(job)
+                if "ARCOF" in (i.op for i in job.instructions):
+                    break
+    out: list[tuple[str, Any]] = []
+    arc = False
+    for job in parts:
+        for inst in job.instructions:
+            if inst.op == "ARCON":
+                arc = True
+            elif inst.op == "ARCOF":
+                arc = False
+                break
+            elif arc and inst.motion is not None and inst.op in ("MOVL", "SMOVL"):
+                out.append((job.name.upper(), inst))
+    return out if len(out) == n_segments else None
+
+
 def table_height_mm(plan: Any) -> float:
     """The table's flattened height: the base layer's planned top less its thickness (0 in the
     planner's frame, where the base top is at ``base_thickness_mm``); 0 for a part without a base."""
@@ -130,11 +168,12 @@ class _LayerRun:
     layer: int
     job: str                          # upper case
     direction: int
-    v_path: np.ndarray                # the job's V= per segment, path order
+    v_path: np.ndarray                # per segment, path order: the job's V=, then the speed executed
     feed_ipm: float | None            # from its ARCON ASF#(n)
     planned: np.ndarray               # the surface the plan expects before the layer (per segment)
-    lines: dict[int, int]             # job line of a welding move -> its index in travel order
+    lines: dict[tuple[str, int], int]  # (job, line) of a welding move -> its index in travel order
     seg_len: np.ndarray               # the plant's segment lengths in travel order
+    segment_of: np.ndarray            # travel index -> path segment
     before: PlantSnapshot             # the part before the layer
     #: the stretches the arc burnt on: (from, to (None: the layer's end), arc-off time before it)
     stretches: list[tuple[float, float | None, float]] = field(default_factory=list)
@@ -147,10 +186,19 @@ class _LayerRun:
     def length_mm(self) -> float:
         return float(self.seg_len.sum())
 
+    @property
+    def jobs(self) -> set[str]:
+        """The job names (upper case) the layer's welding moves are in (more than one: a split layer)."""
+        return {job for job, _ in self.lines}
+
+    def stretches_now(self) -> list[tuple[float, float | None, float]]:
+        """The stretches welded so far, the one the arc burns on now included (to the layer's end)."""
+        return self.stretches + ([(self.arc_from, None, self.arc_gap)] if self.arc_from is not None else [])
+
     def at(self, job: str, line: int, fraction: float) -> float:
         """Path length (travel order) the torch has covered at ``line`` of ``job``, ``fraction`` into its step."""
         cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
-        k = self.lines.get(line) if job.upper() == self.job else None
+        k = self.lines.get((job.upper(), line))
         if k is None or k < self.done:
             return float(cum[min(self.done, len(self.seg_len))])
         return float(cum[k] + min(max(fraction, 0.0), 1.0) * self.seg_len[k])
@@ -325,14 +373,14 @@ class TwinCell:
         if layer is None or not (0 <= layer < plan.n_layers):
             log.warning("arc on in job %s: not a layer job of this plan; nothing deposited", ev.job)
             return
-        job = self.emu.job(ev.job)  # the job as uploaded and validated by the controller
         n = plan.n_segments
-        lines = welding_lines(job, n)
-        if lines is None or "ARCON" not in (i.op for i in job.instructions):
+        # the job as uploaded and validated by the controller (its parts, when the layer is split)
+        moves = layer_welding_moves(self.emu.job, ev.job, n)
+        if moves is None:
             log.warning("job %s: its welding moves do not match the plan's %d segments: nothing deposited", ev.job, n)
             return
-        by_line = {i.index: i for i in job.instructions}
-        speeds = [by_line[line].motion.speed for line in lines]
+        lines = [(job, inst.index) for job, inst in moves]
+        speeds = [float(inst.motion.speed) for _, inst in moves]
         pi, si = plan.traversal(layer)
         v_path = np.empty(n)
         v_path[si] = speeds
@@ -342,13 +390,14 @@ class TwinCell:
             if self._last_arc_off is not None:
                 self.plant.cool(max(INTERLAYER_S, ev.time_s - self._last_arc_off))
             run = _LayerRun(layer, ev.job.upper(), direction, v_path, self._feed_of(ev.condition, ev.job), planned,
-                            {line: k for k, line in enumerate(lines)}, self.plant.segment_length_mm[si].copy(),
-                            self.plant.snapshot())
+                            {key: k for k, key in enumerate(lines)}, self.plant.segment_length_mm[si].copy(),
+                            np.asarray(si, int).copy(), self.plant.snapshot())
             self._run = run
             self.partial.pop(layer, None)
-            # the whole layer at once (what the camera renders); cut back if the arc stops early
+            # the whole layer at once at the job's speeds (what the camera renders); each welding move's
+            # executed speed replaces its V= as the move starts, and the layer is cut back if the arc stops
             self._deposit(run, [(0.0, None, 0.0)])
-            self._line_to_segment = {(run.job, line): int(si[k]) for k, line in enumerate(lines)}
+            self._line_to_segment = {key: int(si[k]) for k, key in enumerate(lines)}
             self._layer = layer
         log.debug("layer %d: deposited at %.1f..%.1f mm/s", layer, min(speeds), max(speeds))
 
@@ -400,23 +449,44 @@ class TwinCell:
         """START after a hold struck the arc again mid-layer: the rest of the layer is welded from here."""
         with self._lock:
             run = self._run
-            if run is None or run.arc_from is not None or ev.job.upper() != run.job:
+            if run is None or run.arc_from is not None or ev.job.upper() not in run.jobs:
                 log.warning("arc re-struck in job %s line %d: not the layer being welded; nothing deposited",
                             ev.job, ev.line)
                 return
             run.arc_from = run.at(ev.job, ev.line, ev.fraction)
             run.arc_gap = ev.time_s - run.off_t
             self.partial.pop(run.layer, None)
-            self._deposit(run, run.stretches + [(run.arc_from, None, run.arc_gap)])
+            self._deposit(run, run.stretches_now())
+
+    def _executed_speed(self, ev: SegmentEvent) -> None:
+        """A welding move of the layer starts: the speed the controller executes it at (its TCP path length
+        over its duration; below V= when the station's joint speed, not V=, sets the time) is what it
+        deposits at. A change re-deposits the layer (same noise: the plant restarts from its snapshot)."""
+        with self._lock:
+            run = self._run
+            k = run.lines.get((ev.job.upper(), ev.line)) if run is not None else None
+            if k is None or not (ev.duration_s > 0 and ev.length_mm > 0):
+                return
+            v = ev.length_mm / ev.duration_s
+            seg = int(run.segment_of[k])
+            if abs(v - run.v_path[seg]) <= 1e-9 * run.v_path[seg]:
+                return
+            log.debug("layer %d: line %d of %s executed at %.3f mm/s (V=%.3f)", run.layer, ev.line, ev.job, v,
+                      run.v_path[seg])
+            run.v_path[seg] = v
+            if run.arc_from is not None:
+                self._deposit(run, run.stretches_now())
 
     # ---- faults -----------------------------------------------------------------------------------
     def _on_segment(self, ev: SegmentEvent) -> None:
         if ev.kind == "end":
             with self._lock:
                 run = self._run
-                if run is not None and ev.job.upper() == run.job and ev.line in run.lines:
-                    run.done = max(run.done, run.lines[ev.line] + 1)
+                k = run.lines.get((ev.job.upper(), ev.line)) if run is not None else None
+                if k is not None:
+                    run.done = max(run.done, k + 1)
             return
+        self._executed_speed(ev)
         faults = self.faults.armed_for(layer_of_job(ev.job), upload=False)
         if not faults:
             return
