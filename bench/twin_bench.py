@@ -1,5 +1,6 @@
-"""The twin's speed: IR frames rendered per second against the camera's 30 fps, and plant layers
-per second against the real layer time. Medians of repeated runs, printed next to the baseline."""
+"""The twin's speed: IR frames rendered per second by the C++ core's rasterizer next to the NumPy reference
+and against the camera's 30 fps, and plant layers per second against the real layer time. Medians of
+repeated runs, printed next to the baseline measured in the same run."""
 from __future__ import annotations
 
 import statistics
@@ -26,14 +27,31 @@ def median_time(fn, n: int, repeats: int = 5) -> float:
 
 
 def main() -> None:
-    r = Renderer(RendererConfig(), seed=0)
     d = np.linspace(1, 40, 20)
     p = np.array([10.0, 5.0, 500.0])
-    scene = Scene(0, True, p, p + np.c_[-d, 0.2 * d, 0 * d], d)
-    t_frame = median_time(lambda: r.render(scene).message(), 100)
-    fps = r.config.fps
-    print(f"renderer: {t_frame * 1e3:.2f} ms per 320x240 frame (render + encode) = {1 / t_frame:.0f} frames/s; "
-          f"baseline: the A320 at {fps:.0f} fps -> {1 / t_frame / fps:.1f}x real time")
+    # the twin cell's scene (no bead trail: the arc, its halo, the part glow, spatter) and one with a trail
+    scenes = {"twin scene": Scene(0, True, p, hotness=1.0),
+              "with a 20-point trail": Scene(0, True, p, p + np.c_[-d, 0.2 * d, 0 * d], d)}
+    fps = RendererConfig().fps
+    for name, scene in scenes.items():
+        times = {}
+        for backend in ("python", "core"):
+            r = Renderer(RendererConfig(), seed=0, backend=backend)
+            times[backend] = median_time(lambda: r.render(scene).message(), 200)
+        tp, tc = times["python"], times["core"]
+        print(f"renderer, {name}: C++ core {tc * 1e3:.3f} ms per 320x240 frame (render + encode) = "
+              f"{1 / tc:.0f} frames/s; baseline, the NumPy reference: {tp * 1e3:.3f} ms = {1 / tp:.0f} frames/s "
+              f"-> {tp / tc:.1f}x faster; the A320 at {fps:.0f} fps: {1 / tc / fps:.0f}x real time")
+    # the drawing alone (the blobs onto the background), what moved into C++
+    r = Renderer(RendererConfig(), seed=0, backend="core")
+    bg = r._backgrounds[0]
+    blobs = [(160.2, 126.0, 600.0, 18.0, 10.0, 0.0, 1.0, 3.0), (160.2, 120.0, 22000.0, 2.2, 3.0, 2500.0, 5.0, 4.0),
+             (180.0, 100.0, 15000.0, 0.5, 0.5, 0.0, 1.0, 3.0)]
+    b64 = [tuple(np.float64(x) for x in row) for row in blobs]
+    tc = median_time(lambda: r.draw(bg, b64, "core"), 500)
+    tp = median_time(lambda: r.draw(bg, b64, "python"), 200)
+    print(f"drawing (3 blobs: part glow, arc core + halo, one spatter): C++ {tc * 1e6:.0f} us; baseline, NumPy "
+          f"{tp * 1e6:.0f} us -> {tp / tc:.1f}x")
     params = default_plant_params()
     plant = Plant(params, 50, np.pi)
     v = np.linspace(5, 9, 50)

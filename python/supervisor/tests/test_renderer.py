@@ -39,6 +39,49 @@ def scene_at(rng, t_ns: int, arc_on: bool = True) -> Scene:
                  job_line=7, layer=2)
 
 
+def test_the_core_rasterizer_draws_the_numpy_reference_frames():
+    """The C++ drawing (arcloop.core.IrRasterizer) against the NumPy reference, frame by frame: the same
+    random stream decides both (two renderers, one seed), the pixels agree within one count (an ulp of exp
+    at a truncation edge), and almost all exactly. Spatter, trails, saturation and blobs off the frame."""
+    cfg = RendererConfig(spatter_per_frame=3.0, core_peak_counts=60000.0)   # the core saturates too
+    fast, ref = Renderer(cfg, seed=4, backend="core"), Renderer(cfg, seed=4, backend="python")
+    assert fast.backend == "core" and ref.backend == "python"
+    rng = np.random.default_rng(9)
+    differing = total = saturated = 0
+    for k in range(60):
+        sc = scene_at(rng, k * 33_000_000, arc_on=k % 7 != 0)
+        if k % 10 == 3:
+            sc.p_C_arc = np.array([400.0, 0.0, 500.0])       # the arc off the frame: only its halo may land
+        a, b = fast.render(sc), ref.render(sc)
+        assert (a.flags, a.delivered, a.index) == (b.flags, b.delivered, b.index)
+        d = np.abs(a.pixels.astype(np.int32) - b.pixels.astype(np.int32))
+        assert a.pixels.dtype == np.uint16 and d.max() <= 1, (k, d.max())
+        differing += int(np.count_nonzero(d))
+        total += d.size
+        saturated += int(np.count_nonzero(a.pixels == 65535))
+    assert differing < 1e-3 * total, differing
+    assert saturated > 0
+    # the drawing itself, blob for blob, against the reference: including a blob with no Gaussian and a NaN one
+    bg = ref._backgrounds[0]
+    blobs = [(100.5, 80.25, 30000.0, 2.2, 3.0, 2500.0, 5.0, 4.0), (-3.0, 5.0, 900.0, 18.0, 10.0, 0.0, 1.0, 3.0),
+             (319.9, 239.9, 70000.0, 0.5, 0.5, 0.0, 1.0, 3.0), (float("nan"), 3.0, 1e4, 1.0, 1.0, 0.0, 1.0, 3.0)]
+    blobs64 = [tuple(np.float64(x) for x in row) for row in blobs[:3]]
+    got = fast.draw(bg, blobs)
+    want = ref.draw(bg, blobs64)
+    assert np.abs(got.astype(np.int32) - want.astype(np.int32)).max() <= 1
+    assert got[239, 319] == 65535 and got[80, 100] > 30000
+
+
+def test_renderer_backend_errors():
+    with pytest.raises(ValueError, match="backend must be one of"):
+        Renderer(backend="gpu")
+    core = Renderer(backend="core")
+    with pytest.raises(ValueError, match="background: expected a \\(240, 320\\)"):
+        core.draw(np.zeros((10, 10), np.float32), [])
+    with pytest.raises(ValueError, match="blobs: expected an \\(N, 8\\) table"):
+        core._raster.render(np.zeros((240, 320), np.float32), np.zeros((2, 3)), 65535.0)
+
+
 def test_frames_are_a320_size_16_bit_and_timestamped():
     r = Renderer(seed=1)
     f = r.render(scene_at(np.random.default_rng(0), 123))

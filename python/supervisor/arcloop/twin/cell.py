@@ -4,8 +4,9 @@ What a real cell does, the twin does through the same boundaries:
 
 - the controller is :class:`~arcloop.twin.dx200.emulator.Dx200Emulator` (FTP, port-80 commands,
   the UDP state stream to the daemon);
-- when a layer job switches the arc on, the plant deposits the layer at the job's own ``V=``
-  speeds and the feed of its ``ARCON ASF#(n)`` (read back from the uploaded job, never from the
+- when a layer job switches the arc on, the plant deposits the layer at the speeds the emulator
+  executes its welding moves at (the job's own ``V=`` unless the station sets a move's time; a split
+  layer followed through its parts, :func:`layer_welding_moves`) and the feed of its ``ARCON ASF#(n)`` (read back from the uploaded job, never from the
   supervisor), in its driving direction, on the part as it is (its surface, its heat); the base
   layer too, from its own job. When the arc goes off before the job's ARCOF (a hold, an alarm, an
   emergency stop, servo off), the part goes back to what it was before the layer and gets only the
@@ -615,7 +616,7 @@ class TwinCell:
                     "standoff_flags": {str(k): v for k, v in self.flags.items()},
                     "standoff_limit_mm": self.plant.params.standoff_limit_mm,
                     "frames_sent": self.frames_sent, "frames_dropped": self.frames_dropped,
-                    "camera_stalls": self.camera_stalls,
+                    "camera_stalls": self.camera_stalls, "renderer": self.renderer.backend,
                     "partial_layers": {str(k): v for k, v in self.partial.items()},
                     "faults_armed": [str(f) for f in self.faults.armed],
                     "faults_fired": [f.to_dict() for f in self.faults.fired],

@@ -13,6 +13,13 @@ What is drawn (parameters in :class:`RendererConfig`):
 - dropouts (frames the camera did not deliver: the index advances, nothing is published) and
   arc-off frames (arc commanded on but not visible: short-circuits; or the arc is off).
 
+Drawing: :meth:`Renderer.render` decides the frame (the random draws, where each blob goes and how
+bright) and hands the blobs to a backend that draws them onto the background: ``"core"``, the C++
+``arcloop.core.IrRasterizer`` (the default when the core is built), or ``"python"``, the NumPy reference
+(:meth:`Renderer._blob`). Both compute each blob in float64 and add it into the float32 frame in the same
+order; tests/test_renderer.py holds them to within one count per pixel (an ulp of ``exp`` at a truncation
+edge).
+
 Geometry: the caller gives the arc point and the bead trail in the camera frame C (mm,
 OpenCV convention: z along the optical axis, x right, y down); they come from the emulator's
 joint states through the kinematics and the camera's hand-eye pose (``X_CW = X_WC^-1``).
@@ -174,12 +181,28 @@ class RenderedFrame:
 class Renderer:
     """Draws frames; one instance per camera (holds the frame counter and the random stream)."""
 
+    BACKENDS = ("auto", "core", "python")
+
     def __init__(self, config: RendererConfig | None = None, projector: Projector | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, backend: str = "auto") -> None:
         self.config = config or RendererConfig()
         c = self.config
         if not (1 <= c.width <= 4096 and 1 <= c.height <= 4096) or c.fps <= 0:
             raise ValueError(f"renderer: bad size {c.width}x{c.height} or fps {c.fps}")
+        if backend not in self.BACKENDS:
+            raise ValueError(f"renderer: backend must be one of {', '.join(self.BACKENDS)}, got {backend!r}")
+        self._raster = None
+        if backend in ("auto", "core"):
+            try:
+                from arcloop import core
+
+                self._raster = core.IrRasterizer(c.width, c.height)
+            except (ImportError, AttributeError) as e:   # a core built before the rasterizer
+                if backend == "core":
+                    raise ValueError(f"renderer: backend 'core' needs arcloop.core.IrRasterizer ({e})") from None
+                log.warning("renderer: arcloop.core has no IrRasterizer (%s): the NumPy reference draws", e)
+        #: "core" (C++) or "python" (the NumPy reference): what draws the frames
+        self.backend = "core" if self._raster is not None else "python"
         self.project = projector or pinhole_projector()
         self.rng = np.random.default_rng(seed)
         self.index = 0
@@ -212,13 +235,20 @@ class Renderer:
         idx = self.index
         self.index += 1
         rng = self.rng
-        img = self._backgrounds[int(rng.integers(len(self._backgrounds)))].copy()
+        background = self._backgrounds[int(rng.integers(len(self._backgrounds)))]
+        # (u0, v0, amp, sigma_u, sigma_v, halo, halo_radius, reach) per blob, in drawing order
+        blobs: list[tuple[float, float, float, float, float, float, float, float]] = []
+
+        def blob(u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0, r0: float = 1.0,
+                 reach: float = 4.0) -> None:
+            # float64 scalars: the reference's patches are float64 (NumPy promotes its float32 pixel grids)
+            blobs.append(tuple(np.float64(x) for x in (u0, v0, amp, su, sv, halo, r0, reach)))
+
         arc_uv = None
         uv = self.project(np.asarray(scene.p_C_arc, float).reshape(1, 3))[0]
         # part glow: a broad, faint warm region around the work (scales with hotness)
         if np.all(np.isfinite(uv)) and c.part_glow_counts > 0:
-            self._blob(img, uv[0], uv[1] + 6.0, c.part_glow_counts * float(np.clip(scene.hotness, 0, 2)),
-                       18.0, 10.0, reach=3.0)
+            blob(uv[0], uv[1] + 6.0, c.part_glow_counts * float(np.clip(scene.hotness, 0, 2)), 18.0, 10.0, reach=3.0)
         # bead trail cooling behind the arc
         if scene.p_C_trail.size:
             tuv = self.project(scene.p_C_trail)
@@ -230,23 +260,37 @@ class Renderer:
                 heat = heat * np.clip(np.nan_to_num(step) / (np.sqrt(2 * np.pi) * c.glow_sigma_px), 0.0, 1.0)
             for (tu, tv), a in zip(tuv, heat):
                 if np.isfinite(tu) and np.isfinite(tv) and a > 20:
-                    self._blob(img, tu, tv, a, c.glow_sigma_px, c.glow_sigma_px, reach=3.0)
+                    blob(tu, tv, a, c.glow_sigma_px, c.glow_sigma_px, reach=3.0)
         visible = scene.arc_on and rng.random() >= c.arc_invisible_probability and bool(np.all(np.isfinite(uv)))
         if visible:
             peak = c.core_peak_counts * (1.0 + c.peak_jitter * rng.standard_normal())
-            self._blob(img, uv[0], uv[1], peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts,
-                       r0=c.halo_radius_px)
+            blob(uv[0], uv[1], peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts, r0=c.halo_radius_px)
             arc_uv = uv.copy()
             for _ in range(rng.poisson(c.spatter_per_frame)):
                 r = c.spatter_radius_px * np.sqrt(rng.random()) + 8.0
                 ang = rng.uniform(0, 2 * np.pi)
                 su = rng.uniform(0.4, 0.7)
-                self._blob(img, uv[0] + r * np.cos(ang), uv[1] + r * np.sin(ang),
-                           peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
-        pixels = np.clip(img, 0, c.saturation_counts).astype(np.uint16)
+                blob(uv[0] + r * np.cos(ang), uv[1] + r * np.sin(ang), peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
+        pixels = self.draw(background, blobs)
         flags = (FLAG_ARC_ON if scene.arc_on else 0) | (FLAG_ARC_VISIBLE if visible else 0)
         delivered = rng.random() >= c.dropout_probability
         return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, delivered)
+
+    def draw(self, background: np.ndarray, blobs: list[tuple[float, ...]], backend: str | None = None) -> np.ndarray:
+        """The uint16 frame: ``background`` (float32 counts) plus ``blobs`` (rows u0, v0, amp, sigma_u, sigma_v,
+        halo, halo_radius, reach) in order, clipped to the sensor's range; by this renderer's backend or the
+        one named ("core", "python")."""
+        c = self.config
+        use = backend or self.backend
+        if use == "core":
+            if self._raster is None:
+                raise ValueError("renderer: no arcloop.core.IrRasterizer in this build")
+            table = np.asarray(blobs, dtype=float).reshape(-1, 8)
+            return self._raster.render(background, table, float(c.saturation_counts))
+        img = background.copy()
+        for u0, v0, amp, su, sv, halo, r0, reach in blobs:
+            self._blob(img, u0, v0, amp, su, sv, halo=halo, r0=r0, reach=reach)
+        return np.clip(img, 0, c.saturation_counts).astype(np.uint16)
 
     def frames(self, scenes: Callable[[float], Scene], duration_s: float, t0_s: float = 0.0) -> Iterator[RenderedFrame]:
         """Frames at the configured rate for ``duration_s`` of scene time (``scenes(t_s)``)."""
