@@ -47,7 +47,7 @@ def main() -> None:
     bg = r._backgrounds[0]
     blobs = [(160.2, 126.0, 600.0, 18.0, 10.0, 0.0, 1.0, 3.0), (160.2, 120.0, 22000.0, 2.2, 3.0, 2500.0, 5.0, 4.0),
              (180.0, 100.0, 15000.0, 0.5, 0.5, 0.0, 1.0, 3.0)]
-    b64 = [tuple(np.float64(x) for x in row) for row in blobs]
+    b64 = blobs
     tc = median_time(lambda: r.draw(bg, b64, "core"), 500)
     tp = median_time(lambda: r.draw(bg, b64, "python"), 200)
     print(f"drawing (3 blobs: part glow, arc core + halo, one spatter): C++ {tc * 1e6:.0f} us; baseline, NumPy "

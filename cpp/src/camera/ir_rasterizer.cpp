@@ -11,6 +11,8 @@ IrRasterizer::IrRasterizer(int width, int height) : width_(width), height_(heigh
   ARCLOOP_THROW_UNLESS(width >= 1 && width <= 4096 && height >= 1 && height <= 4096,
                        "IrRasterizer: frame size ", width, "x", height, " outside 1..4096");
   frame_.assign(static_cast<std::size_t>(width) * static_cast<std::size_t>(height), 0.0f);
+  gu_.assign(static_cast<std::size_t>(width), 0.0);
+  du2_.assign(static_cast<std::size_t>(width), 0.0);
 }
 
 void IrRasterizer::Draw(const IrBlob& b) {
@@ -25,18 +27,30 @@ void IrRasterizer::Draw(const IrBlob& b) {
   const int vl = std::max(iv - rad, 0), vr = std::min(iv + rad + 1, height_);
   if (ul >= ur || vl >= vr) return;
   // The reference's patch is float64 (its centres are NumPy float64 scalars, which promote the float32
-  // pixel grids), added into the float32 frame: frame = float32(double(frame) + patch).
-  const double r2 = b.halo_radius * b.halo_radius;
+  // pixel grids), added into the float32 frame: frame = float32(double(frame) + patch). The Gaussian is
+  // separable, exp(-(qu + qv)/2) = exp(-qu/2) exp(-qv/2): one exp per row and per column instead of per
+  // pixel; the halo's x^-1.5 is (1/x) sqrt(1/x). Both agree with the reference to ~1e-16 relative.
+  const double inv_r2 = 1.0 / (b.halo_radius * b.halo_radius);
+  const int nu = ur - ul;
+  for (int u = ul; u < ur; ++u) {
+    const double du = static_cast<double>(u) - b.u0;
+    gu_[static_cast<std::size_t>(u - ul)] = std::exp(-0.5 * ((du / b.sigma_u) * (du / b.sigma_u)));
+    du2_[static_cast<std::size_t>(u - ul)] = du * du;
+  }
   for (int v = vl; v < vr; ++v) {
     const double dv = static_cast<double>(v) - b.v0;
-    const double qv = (dv / b.sigma_v) * (dv / b.sigma_v);
-    float* row = frame_.data() + static_cast<std::size_t>(v) * static_cast<std::size_t>(width_);
-    for (int u = ul; u < ur; ++u) {
-      const double du = static_cast<double>(u) - b.u0;
-      const double qu = (du / b.sigma_u) * (du / b.sigma_u);
-      double patch = b.amp * std::exp(-0.5 * (qu + qv));
-      if (halo) patch = patch + b.halo * std::pow(1.0 + (du * du + dv * dv) / r2, -1.5);
-      row[u] = static_cast<float>(static_cast<double>(row[u]) + patch);
+    const double gv = b.amp * std::exp(-0.5 * ((dv / b.sigma_v) * (dv / b.sigma_v)));
+    const double dv2 = dv * dv;
+    float* row = frame_.data() + static_cast<std::size_t>(v) * static_cast<std::size_t>(width_) + ul;
+    const double* gu = gu_.data();
+    const double* du2 = du2_.data();
+    if (halo) {
+      for (int k = 0; k < nu; ++k) {
+        const double t = 1.0 / (1.0 + (du2[k] + dv2) * inv_r2);
+        row[k] = static_cast<float>(static_cast<double>(row[k]) + (gv * gu[k] + b.halo * (t * std::sqrt(t))));
+      }
+    } else {
+      for (int k = 0; k < nu; ++k) row[k] = static_cast<float>(static_cast<double>(row[k]) + gv * gu[k]);
     }
   }
 }

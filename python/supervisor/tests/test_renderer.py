@@ -64,8 +64,8 @@ def test_the_core_rasterizer_draws_the_numpy_reference_frames():
     # the drawing itself, blob for blob, against the reference: including a blob with no Gaussian and a NaN one
     bg = ref._backgrounds[0]
     blobs = [(100.5, 80.25, 30000.0, 2.2, 3.0, 2500.0, 5.0, 4.0), (-3.0, 5.0, 900.0, 18.0, 10.0, 0.0, 1.0, 3.0),
-             (319.9, 239.9, 70000.0, 0.5, 0.5, 0.0, 1.0, 3.0), (float("nan"), 3.0, 1e4, 1.0, 1.0, 0.0, 1.0, 3.0)]
-    blobs64 = [tuple(np.float64(x) for x in row) for row in blobs[:3]]
+             (319.0, 239.0, 70000.0, 0.5, 0.5, 0.0, 1.0, 3.0), (float("nan"), 3.0, 1e4, 1.0, 1.0, 0.0, 1.0, 3.0)]
+    blobs64 = blobs[:3]
     got = fast.draw(bg, blobs)
     want = ref.draw(bg, blobs64)
     assert np.abs(got.astype(np.int32) - want.astype(np.int32)).max() <= 1
@@ -338,8 +338,10 @@ def test_twin_cell_camera_renders_at_the_frame_rate_of_controller_time():
             c.start(written.main)
             c.wait_until(lambda st: not st.running, timeout_s=120, period_s=0.05)
         run_s = cell.emu.sim_time
+        backend = cell.status()["renderer"]
     finally:
         cell.stop()
+    assert backend == "core"                                  # the C++ rasterizer draws the twin's frames
     t = np.array([f.t_ns for f in rendered]) * 1e-9
     dt = cell.emu._clock.dt                                   # controller time per clock step
     assert len(rendered) == pytest.approx(run_s * fps, abs=2)

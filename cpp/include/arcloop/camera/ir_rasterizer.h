@@ -5,8 +5,9 @@
 // which keeps a NumPy implementation of the same drawing as the reference; this is its fast path.
 //
 // Units: pixels (u = column, v = row, pixel centres at integers) and raw sensor counts.
-// Arithmetic is the reference's: each blob's patch in double, added blob by blob into a float32
-// frame, so the two agree to the last count except where exp differs by an ulp at a truncation edge.
+// Arithmetic follows the reference: each blob's patch in double (the Gaussian factored into a row
+// and a column term), added blob by blob into a float32 frame, so the two agree to the last count
+// except where a last-bit difference meets a truncation edge (then by one count).
 #pragma once
 
 #include <cstddef>
@@ -56,6 +57,8 @@ class IrRasterizer {
   int width_;
   int height_;
   std::vector<float> frame_;
+  std::vector<double> gu_;    // a blob's Gaussian factor per column of its patch
+  std::vector<double> du2_;   // its squared column distance per column
 };
 
 }  // namespace arcloop

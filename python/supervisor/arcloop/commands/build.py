@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
+    p.add_argument("--twin-renderer", choices=("auto", "core", "python"), default="auto",
+                   help="twin: what draws the camera's frames (auto: the C++ core when built; python: the NumPy "
+                        "reference, for comparison)")
     p.add_argument("--twin-fault", action="append", default=[], metavar="KIND@LAYER",
                    help="twin: make the twin's controller or cell fail once, mid-layer, in this build folder "
                         "(repeatable; kinds: alarm, pendant-hold, estop, state-loss, camera-loss, ftp-refuse)")
@@ -92,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
                                   "v_max_mm_s": args.v_max},
                             twin=TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
                                              config=args.config if args.config != DEFAULT_CELL_CONFIG else None,
-                                             faults=faults),
+                                             faults=faults, renderer=args.twin_renderer),
                             dry_run=args.dry_run, reweld_aborted=args.reweld_aborted, live=live)
     try:
         return Build(opts, resume=bool(args.resume), json_output=args.json).run()

@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--time-scale", type=float, default=20.0,
                    help="upper bound of controller seconds per wall second (default 20; the camera paces the clock)")
     r.add_argument("--fps", type=float, default=30.0, help="camera frames per controller second (default 30)")
+    r.add_argument("--renderer", choices=("auto", "core", "python"), default="auto",
+                   help="what draws the camera's frames: the C++ core (auto: when built) or the NumPy reference")
     r.add_argument("--plant", default=None, help="plant parameters (default: config/twin/plant.yaml)")
     r.add_argument("--state", default=None, help="restore the part from this plant state (npz)")
     r.add_argument("--seed", type=int, default=0, help="random seed of the plant and the camera")
@@ -128,7 +130,7 @@ def _run_cell(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: done.set())
     try:
         twin = TwinCell(cfg, plan, params, session, state_to,
-                        TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed),
+                        TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed, renderer=args.renderer),
                         state_file=Path(args.state) if args.state else None, faults=args.fault,
                         fault_record=Path(args.fault_record) if args.fault_record else None)
     except ValueError as e:   # a fault record that is not one

@@ -41,6 +41,7 @@ class TwinOptions:
     seed: int = 0                #: random seed of the plant and the camera
     faults: list[str] = field(default_factory=list)   #: KIND@LAYER faults to inject (arcloop.twin.faults)
     config: str | None = None    #: the twin's cell YAML (default config/cell.yaml; config/cells/twin_stock.yaml: HSES + GenICam)
+    renderer: str = "auto"       #: what draws the twin camera's frames: auto | core (C++) | python (NumPy reference)
 
 
 class ControllerLink:
@@ -289,7 +290,8 @@ class LoopbackTwin:
             self._wait_listening(port, 20.0)
         cmd = [sys.executable, "-m", "arcloop", "twin", "--log-level", "warning", "--config", str(daemon_cfg), "run",
                "--plan", str(plan_path), "--connect", f"tcp/127.0.0.1:{port}", "--state-to", f"127.0.0.1:{udp}",
-               "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed)]
+               "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed),
+               "--renderer", opts.renderer]
         # Each fault fires once per build folder: the twin records what fired, a resumed twin skips it.
         fired_file = run / "twin_faults_fired.json"
         for f in pending_faults(opts.faults, fired_file):

@@ -130,6 +130,12 @@ def layer_welding_moves(load: Callable[[str], Job], name: str, n_segments: int) 
     return out if len(out) == n_segments else None
 
 
+def rigid_inverse(X_AB: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R_BA, p_BA) of a rigid pose X_AB (4x4): the inverse without a general 4x4 inversion."""
+    R_BA = X_AB[:3, :3].T
+    return R_BA, -R_BA @ X_AB[:3, 3]
+
+
 def table_height_mm(plan: Any) -> float:
     """The table's flattened height: the base layer's planned top less its thickness (0 in the
     planner's frame, where the base top is at ``base_thickness_mm``); 0 for a part without a base."""
@@ -212,6 +218,7 @@ class TwinSettings:
     arc_offset_mm: float = 1.5      # the arc's bright centre above the surface (removed by calibration)
     seed: int = 0
     render_idle: bool = False       # render frames while no job runs (a real camera always streams)
+    renderer: str = "auto"          # what draws the frames: auto | core (C++) | python (the NumPy reference)
 
 
 class TwinCell:
@@ -263,7 +270,7 @@ class TwinCell:
         self._camera_lost = False                # the camera-loss fault fired: no more frames
         self._trigger: dict[str, int | None] = {}    # job -> line of its middle welding move
         self.renderer = Renderer(RendererConfig(width=cam.width, height=cam.height, fps=settings.fps),
-                                 projector=self._project, seed=settings.seed)
+                                 projector=self._project, seed=settings.seed, backend=settings.renderer)
         self._lock = threading.Lock()
         self._layer: int | None = None           # layer being welded
         self._run: _LayerRun | None = None       # the layer job whose arc is or was last on
@@ -330,20 +337,20 @@ class TwinCell:
         return out
 
     def _flame_point_W(self, X_WT: np.ndarray, X_WP: np.ndarray, height: float) -> np.ndarray:
-        """The point on the torch axis whose flattened height is `height` (Newton on the axis)."""
+        """The point on the torch axis whose flattened height is `height` (Newton on the axis, the
+        derivative by central differences). The residual and both difference points go to the core's
+        flattening in one call: a third of the calls of evaluating them one by one (the camera's hot path)."""
         p_T, z_T = X_WT[:3, 3], X_WT[:3, 2]
-        X_PW = np.linalg.inv(X_WP)
-
-        def f(s: float) -> float:
-            p = X_PW @ np.append(p_T + s * z_T, 1.0)
-            return float(self.plan.flatten_height(p[:3])) - height  # the planner's convention
-
+        R_PW, p_PW = rigid_inverse(X_WP)
+        offsets = np.array([0.0, 1e-3, -1e-3])
         s = 0.0
         for _ in range(8):
-            r = f(s)
+            pts_W = p_T[None, :] + (s + offsets)[:, None] * z_T[None, :]
+            f = self.plan.flatten_height(pts_W @ R_PW.T + p_PW) - height   # the planner's convention
+            r = float(f[0])
             if abs(r) < 1e-6:
                 break
-            d = (f(s + 1e-3) - f(s - 1e-3)) / 2e-3
+            d = float(f[1] - f[2]) / 2e-3
             if abs(d) < 1e-9:
                 break
             s -= r / d
@@ -553,7 +560,8 @@ class TwinCell:
         else:
             p_W = X_WT[:3, 3]
             arc = arc and seg is not None
-        p_C = (np.linalg.inv(X_WC) @ np.append(p_W, 1.0))[:3]
+        R_CW, p_CW = rigid_inverse(X_WC)
+        p_C = R_CW @ p_W + p_CW
         return Scene(t_ns=int(round(t * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
                      job_line=int(line), layer=-1 if layer is None else int(layer))
 

@@ -29,6 +29,7 @@ distortion); ``camera_model_projector`` uses the project's C++ CameraModel when 
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field as dc_field
 from typing import Callable, Iterator
@@ -241,14 +242,15 @@ class Renderer:
 
         def blob(u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0, r0: float = 1.0,
                  reach: float = 4.0) -> None:
-            # float64 scalars: the reference's patches are float64 (NumPy promotes its float32 pixel grids)
-            blobs.append(tuple(np.float64(x) for x in (u0, v0, amp, su, sv, halo, r0, reach)))
+            blobs.append((float(u0), float(v0), float(amp), float(su), float(sv), float(halo), float(r0), float(reach)))
 
         arc_uv = None
         uv = self.project(np.asarray(scene.p_C_arc, float).reshape(1, 3))[0]
+        uv_ok = math.isfinite(uv[0]) and math.isfinite(uv[1])
         # part glow: a broad, faint warm region around the work (scales with hotness)
-        if np.all(np.isfinite(uv)) and c.part_glow_counts > 0:
-            blob(uv[0], uv[1] + 6.0, c.part_glow_counts * float(np.clip(scene.hotness, 0, 2)), 18.0, 10.0, reach=3.0)
+        if uv_ok and c.part_glow_counts > 0:
+            blob(uv[0], uv[1] + 6.0, c.part_glow_counts * min(max(float(scene.hotness), 0.0), 2.0), 18.0, 10.0,
+                 reach=3.0)
         # bead trail cooling behind the arc
         if scene.p_C_trail.size:
             tuv = self.project(scene.p_C_trail)
@@ -261,7 +263,7 @@ class Renderer:
             for (tu, tv), a in zip(tuv, heat):
                 if np.isfinite(tu) and np.isfinite(tv) and a > 20:
                     blob(tu, tv, a, c.glow_sigma_px, c.glow_sigma_px, reach=3.0)
-        visible = scene.arc_on and rng.random() >= c.arc_invisible_probability and bool(np.all(np.isfinite(uv)))
+        visible = scene.arc_on and rng.random() >= c.arc_invisible_probability and uv_ok
         if visible:
             peak = c.core_peak_counts * (1.0 + c.peak_jitter * rng.standard_normal())
             blob(uv[0], uv[1], peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts, r0=c.halo_radius_px)
@@ -288,7 +290,9 @@ class Renderer:
             table = np.asarray(blobs, dtype=float).reshape(-1, 8)
             return self._raster.render(background, table, float(c.saturation_counts))
         img = background.copy()
-        for u0, v0, amp, su, sv, halo, r0, reach in blobs:
+        for row in blobs:
+            # float64 scalars: the reference's patches are float64 (NumPy promotes its float32 pixel grids)
+            u0, v0, amp, su, sv, halo, r0, reach = (np.float64(x) for x in row)
             self._blob(img, u0, v0, amp, su, sv, halo=halo, r0=r0, reach=reach)
         return np.clip(img, 0, c.saturation_counts).astype(np.uint16)
 
