@@ -110,6 +110,7 @@ def _run_cell(args: argparse.Namespace) -> int:
     import signal
     import sys
     import threading
+    import time
 
     from arcloop.bus.session import open_session
     from arcloop.config.cell import ZenohConfig, load_cell_config
@@ -125,9 +126,11 @@ def _run_cell(args: argparse.Namespace) -> int:
     state_to = parse_host_port(args.state_to) if args.state_to else None
     zcfg = ZenohConfig(mode="client", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
     session = open_session(zcfg)
-    done = threading.Event()
+    # A flag, not a threading.Event: the handler runs on the main thread, and Event.set() there can
+    # deadlock on the lock of the Event.wait() it interrupted (a twin that outlived its killed build).
+    stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     try:
         twin = TwinCell(cfg, plan, params, session, state_to,
                         TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed, renderer=args.renderer),
@@ -141,8 +144,8 @@ def _run_cell(args: argparse.Namespace) -> int:
         twin.emu.set_hses_ports(args.hses_port, args.hses_file_port or 0)
         ports = twin.start()
         print(json.dumps({"ready": True, **ports, "pid": os.getpid(), "time_scale": args.time_scale}), flush=True)
-        while not done.wait(0.5):
-            pass
+        while not stop:
+            time.sleep(0.2)
     finally:
         # Bounded clean-up: with the daemon (the cell's router) gone, a blocked frame publication
         # or the session close can wait for Zenoh's lease; the twin holds nothing to flush (its part
@@ -167,6 +170,7 @@ def _run_dx200(args: argparse.Namespace) -> int:
     import signal
     import sys
     import threading
+    import time
 
     from arcloop.twin.dx200.emulator import Dx200Emulator, parse_host_port
 
@@ -180,9 +184,11 @@ def _run_dx200(args: argparse.Namespace) -> int:
     if not args.time_scale > 0:
         print(f"arcloop twin dx200: error: --time-scale must be > 0, got {args.time_scale}", file=sys.stderr)
         return 2
-    done = threading.Event()
+    # A flag, not a threading.Event: the handler runs on the main thread, and Event.set() there can
+    # deadlock on the lock of the Event.wait() it interrupted (a twin that outlived its killed build).
+    stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     emu = Dx200Emulator(host=args.host, ftp_port=args.ftp_port, command_port=args.command_port, state_to=state_to,
                         time_scale=args.time_scale, jobs_dir=args.jobs_dir, hses_port=args.hses_port,
                         hses_file_port=args.hses_file_port or 0)
@@ -197,8 +203,8 @@ def _run_dx200(args: argparse.Namespace) -> int:
                           "state_to": f"{state_to[0]}:{state_to[1]}" if state_to else None,
                           "jobs_dir": str(emu.jobs_dir), "time_scale": emu.time_scale, "pid": os.getpid()}),
               flush=True)
-        while not done.wait(0.5):
-            pass
+        while not stop:
+            time.sleep(0.2)
     finally:
         emu.stop()
     return 0
