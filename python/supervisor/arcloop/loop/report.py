@@ -152,7 +152,7 @@ def _plots(store: BuildStore, data: dict[str, Any], summary: dict[str, Any], out
     ax.axhline(tolerance_mm, color="r", ls="--", lw=1, label=f"tolerance {tolerance_mm:g} mm")
     over = np.isfinite(rmse) & (rmse > tolerance_mm)
     if over.any():
-        ax.plot(idx[over], rmse[over], "o", color="r", ms=4, label=f"over the tolerance ({int(over.sum())} layers)")
+        ax.plot(idx[over], rmse[over], "o", color="r", ms=4, label=f"measured over the tolerance ({int(over.sum())} layers)")
     both = np.concatenate([rmse, true_rmse])
     top = float(np.nanmax(both)) if np.isfinite(both).any() else tolerance_mm
     ax.set_ylim(0, 1.1 * max(top, tolerance_mm))
