@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
+    p.add_argument("--twin-renderer", choices=("auto", "core", "python"), default="auto",
+                   help="twin: what draws the camera's frames (auto: the C++ core when built; python: the NumPy "
+                        "reference, for comparison)")
     p.add_argument("--twin-fault", action="append", default=[], metavar="KIND@LAYER",
                    help="twin: make the twin's controller or cell fail once, mid-layer, in this build folder "
                         "(repeatable; kinds: alarm, pendant-hold, estop, state-loss, camera-loss, ftp-refuse)")
@@ -122,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
             print("arcloop build: error: --layers must be >= 1", file=sys.stderr)
             return 2
         twin = TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
-                           config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults)
+                           config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults,
+                           renderer=args.twin_renderer)
         problems = twin.problems() if args.cell == "twin" else _cell_problems(args.cell)
         if problems:   # checked before planning or starting anything
             for problem in problems:

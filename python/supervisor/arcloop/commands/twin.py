@@ -36,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--time-scale", type=float, default=20.0,
                    help="upper bound of controller seconds per wall second (default 20; the camera paces the clock)")
     r.add_argument("--fps", type=float, default=30.0, help="camera frames per controller second (default 30)")
+    r.add_argument("--renderer", choices=("auto", "core", "python"), default="auto",
+                   help="what draws the camera's frames: the C++ core (auto: when built) or the NumPy reference")
     r.add_argument("--plant", default=None, help="plant parameters (default: config/twin/plant.yaml)")
     r.add_argument("--state", default=None, help="restore the part from this plant state (npz)")
     r.add_argument("--seed", type=int, default=0, help="random seed of the plant and the camera")
@@ -108,6 +110,7 @@ def _run_cell(args: argparse.Namespace) -> int:
     import signal
     import sys
     import threading
+    import time
 
     from arcloop.bus.session import open_session
     from arcloop.config.cell import ZenohConfig, load_cell_config
@@ -123,12 +126,14 @@ def _run_cell(args: argparse.Namespace) -> int:
     state_to = parse_host_port(args.state_to) if args.state_to else None
     zcfg = ZenohConfig(mode="client", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
     session = open_session(zcfg)
-    done = threading.Event()
+    # A flag, not a threading.Event: the handler runs on the main thread, and Event.set() there can
+    # deadlock on the lock of the Event.wait() it interrupted (a twin that outlived its killed build).
+    stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     try:
         twin = TwinCell(cfg, plan, params, session, state_to,
-                        TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed),
+                        TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed, renderer=args.renderer),
                         state_file=Path(args.state) if args.state else None, faults=args.fault,
                         fault_record=Path(args.fault_record) if args.fault_record else None)
     except ValueError as e:   # a fault record that is not one
@@ -139,8 +144,8 @@ def _run_cell(args: argparse.Namespace) -> int:
         twin.emu.set_hses_ports(args.hses_port, args.hses_file_port or 0)
         ports = twin.start()
         print(json.dumps({"ready": True, **ports, "pid": os.getpid(), "time_scale": args.time_scale}), flush=True)
-        while not done.wait(0.5):
-            pass
+        while not stop:
+            time.sleep(0.2)
     finally:
         # Bounded clean-up: with the daemon (the cell's router) gone, a blocked frame publication
         # or the session close can wait for Zenoh's lease; the twin holds nothing to flush (its part
@@ -165,6 +170,7 @@ def _run_dx200(args: argparse.Namespace) -> int:
     import signal
     import sys
     import threading
+    import time
 
     from arcloop.twin.dx200.emulator import Dx200Emulator, parse_host_port
 
@@ -178,9 +184,11 @@ def _run_dx200(args: argparse.Namespace) -> int:
     if not args.time_scale > 0:
         print(f"arcloop twin dx200: error: --time-scale must be > 0, got {args.time_scale}", file=sys.stderr)
         return 2
-    done = threading.Event()
+    # A flag, not a threading.Event: the handler runs on the main thread, and Event.set() there can
+    # deadlock on the lock of the Event.wait() it interrupted (a twin that outlived its killed build).
+    stop: list[int] = []
     for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: done.set())
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     emu = Dx200Emulator(host=args.host, ftp_port=args.ftp_port, command_port=args.command_port, state_to=state_to,
                         time_scale=args.time_scale, jobs_dir=args.jobs_dir, hses_port=args.hses_port,
                         hses_file_port=args.hses_file_port or 0)
@@ -195,8 +203,8 @@ def _run_dx200(args: argparse.Namespace) -> int:
                           "state_to": f"{state_to[0]}:{state_to[1]}" if state_to else None,
                           "jobs_dir": str(emu.jobs_dir), "time_scale": emu.time_scale, "pid": os.getpid()}),
               flush=True)
-        while not done.wait(0.5):
-            pass
+        while not stop:
+            time.sleep(0.2)
     finally:
         emu.stop()
     return 0
