@@ -6,9 +6,13 @@ zenoh:
   # The daemon (arcloopd, on the cell PC) listens here; the supervisor and viewers connect.
   # Use the cell network's address of the cell PC, never 0.0.0.0 on a shared network.
   mode: peer
-  listen: ["tcp/192.168.255.10:7447"]
+  listen: ["tls/192.168.255.10:7447"]
   connect: []
   multicast_scouting: false      # isolated cell: no UDP multicast discovery
+  tls:                         # mutual TLS: arcloop cell keys --out config/keys --host 192.168.255.10
+    ca_certificate: ../keys/ca.pem
+    certificate: ../keys/{identity}.pem     # daemon, supervisor, twin or viewer
+    private_key: ../keys/{identity}.key
 controller:
   kind: dx200
   host: 192.168.255.1            # the DX200's address on the cell network (pendant: SYSTEM INFO > NETWORK)

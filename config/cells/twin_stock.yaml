@@ -7,9 +7,13 @@
 cell: twin                     # <cell> in every Zenoh key arcloop/<cell>/...
 zenoh:
   mode: peer
-  listen: ["tcp/127.0.0.1:7447"]   # the daemon listens here; other peers connect
+  listen: ["tls/127.0.0.1:7447"]   # the daemon listens here; other peers connect
   connect: []
   multicast_scouting: false    # isolated cell: no UDP multicast discovery
+  tls:                         # mutual TLS: arcloop cell keys --out config/keys
+    ca_certificate: ../keys/ca.pem
+    certificate: ../keys/{identity}.pem     # daemon, supervisor, twin or viewer
+    private_key: ../keys/{identity}.key
 controller:
   kind: twin                   # twin: the supervisor starts the DX200 emulator; dx200: a real controller
   host: 127.0.0.1

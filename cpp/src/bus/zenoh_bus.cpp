@@ -233,17 +233,22 @@ class ZenohBus : public Bus {
     try {
       py::object zenoh = py::module_::import("zenoh");
       py::object dumps = py::module_::import("json").attr("dumps");
-      py::object config = zenoh.attr("Config")();
-      config.attr("insert_json5")("mode", dumps(options.mode));
-      config.attr("insert_json5")("listen/endpoints", dumps(options.listen));
-      config.attr("insert_json5")("connect/endpoints", dumps(options.connect));
-      config.attr("insert_json5")("scouting/multicast/enabled", dumps(options.multicast_scouting));
-      // Same policy as arcloop.bus.reconnect_policy: a restarted peer is found again quickly.
-      py::dict retry;
-      retry["period_init_ms"] = 50;
-      retry["period_max_ms"] = options.retry_max_ms;
-      retry["period_increase_factor"] = 1.5;
-      config.attr("insert_json5")("connect/retry", dumps(retry));
+      py::object config;
+      if (!options.config_json.empty()) {
+        config = zenoh.attr("Config").attr("from_json5")(options.config_json);
+      } else {
+        config = zenoh.attr("Config")();
+        config.attr("insert_json5")("mode", dumps(options.mode));
+        config.attr("insert_json5")("listen/endpoints", dumps(options.listen));
+        config.attr("insert_json5")("connect/endpoints", dumps(options.connect));
+        config.attr("insert_json5")("scouting/multicast/enabled", dumps(options.multicast_scouting));
+        // Same policy as arcloop.bus.reconnect_policy: a restarted peer is found again quickly.
+        py::dict retry;
+        retry["period_init_ms"] = 50;
+        retry["period_max_ms"] = options.retry_max_ms;
+        retry["period_increase_factor"] = 1.5;
+        config.attr("insert_json5")("connect/retry", dumps(retry));
+      }
       state_->zenoh = zenoh;
       state_->session = zenoh.attr("open")(config);
       delete_kind_ = zenoh.attr("SampleKind").attr("DELETE");

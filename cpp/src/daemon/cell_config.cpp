@@ -35,6 +35,7 @@ CellConfig LoadCellConfig(const std::string& path) {
   cfg.zenoh.connect = z.at("connect").get<std::vector<std::string>>();
   cfg.zenoh.multicast_scouting = z.at("multicast_scouting").get<bool>();
   cfg.zenoh.retry_max_ms = z.at("retry_max_ms").get<int>();
+  cfg.zenoh.config_json = cfg.raw.at("_zenoh_config").dump();
   cfg.digest = cfg.raw.at("_digest").get<std::string>();
   cfg.source = cfg.raw.at("_source").get<std::string>();
   return cfg;

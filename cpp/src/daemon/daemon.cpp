@@ -7,6 +7,7 @@
 
 #include "arcloop/camera/frame_message.h"
 #include "arcloop/daemon/genicam_source.h"
+#include "arcloop/daemon/message_limits.h"
 #include "arcloop/daemon/steady_clock.h"
 #include "arcloop/util/log.h"
 #include "arcloop/util/throw.h"
@@ -25,6 +26,8 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     return QueryAnswer{Status().dump()};
   }));
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonLayer(), [this](const Query& q) {
+    layer_queries_.fetch_add(1, std::memory_order_relaxed);
+    CheckQueryBytes(q.payload, "layer");
     nlohmann::json spec;
     try {
       spec = nlohmann::json::parse(q.payload);
@@ -34,6 +37,8 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     return QueryAnswer{monitor_->BeginLayer(spec).dump()};
   }));
   declarations_.push_back(bus_.DeclareQueryable(keys_.SpeedPlan(), [this](const Query& q) {
+    speed_queries_.fetch_add(1, std::memory_order_relaxed);
+    CheckQueryBytes(q.payload, "speed request");
     nlohmann::json request;
     try {
       request = nlohmann::json::parse(q.payload);
@@ -127,6 +132,8 @@ nlohmann::json Daemon::Status() const {
           {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0},
           {"hses", hses_poller_ ? hses_poller_->StatusJson() : nlohmann::json()},
           {"speed_plans", speed_service_.solved()},
+          {"speed_queries", speed_queries_.load()},
+          {"layer_queries", layer_queries_.load()},
           {"bad_frames", bad_frames_.load()},
           {"camera_source", camera_source_ ? nlohmann::json{{"frames", camera_source_->frames()},
                                                             {"errors", camera_source_->errors()},

@@ -7,6 +7,7 @@
 
 #include "arcloop/util/log.h"
 #include "arcloop/util/throw.h"
+#include "arcloop/daemon/message_limits.h"
 #include "arcloop/daemon/steady_clock.h"
 
 namespace arcloop::daemon {
@@ -146,6 +147,7 @@ nlohmann::json LayerMonitor::BeginLayer(const nlohmann::json& spec) {
     ARCLOOP_THROW_UNLESS(spec.contains(k), "layer: '", k, "' is required");
   const auto& lines = spec.at("segment_lines");
   ARCLOOP_THROW_UNLESS(lines.is_array() && !lines.empty(), "layer: 'segment_lines' must be a non-empty array");
+  CheckSegmentCount(lines.size(), "layer: 'segment_lines'");
   const std::string main_job = spec.at("job").get<std::string>();
   auto layer = std::make_unique<ActiveLayer>(static_cast<int>(lines.size()), options_.aggregation);
   layer->layer = spec.at("layer").get<int>();

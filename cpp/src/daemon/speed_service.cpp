@@ -1,5 +1,7 @@
 #include "arcloop/daemon/speed_service.h"
 
+#include "arcloop/daemon/message_limits.h"
+
 #include <cmath>
 #include <string>
 
@@ -49,6 +51,8 @@ nlohmann::json Indices(const SpeedSolution& s, int which) {
 nlohmann::json SpeedService::Solve(const nlohmann::json& request) {
   ARCLOOP_THROW_UNLESS(request.is_object(), "speed request: expected a JSON object");
   ARCLOOP_THROW_UNLESS(request.contains("dh_target"), "speed request: 'dh_target' is required");
+  // The count before any vector is built: a huge request is refused before it allocates.
+  if (request.at("dh_target").is_array()) CheckSegmentCount(request.at("dh_target").size(), "speed request: 'dh_target'");
   const Eigen::VectorXd dh = Vector(request.at("dh_target"), "dh_target");
   const int n = static_cast<int>(dh.size());
   ARCLOOP_THROW_UNLESS(n >= 1, "speed request: 'dh_target' is empty");

@@ -19,27 +19,33 @@ FIXTURES = Path(__file__).resolve().parents[3] / "fixtures"
 
 @pytest.fixture
 def cell_files(tmp_path: Path) -> dict:
-    """A daemon config listening on a free loopback port and a matching client config."""
+    """A daemon config listening on a free loopback port (mutual TLS, keys made for the test in
+    tmp_path/keys) and a matching client config."""
+    from arcloop.bus.certs import make_cell_keys
+
     port = free_tcp_port()
     cell = f"test{port}"
-    daemon = {"cell": cell, "zenoh": {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"],
-                                      "multicast_scouting": False},
+    keys = make_cell_keys(tmp_path / "keys", cell=cell)
+    tls = {"ca_certificate": "keys/ca.pem", "certificate": "keys/{identity}.pem", "private_key": "keys/{identity}.key"}
+    daemon = {"cell": cell, "zenoh": {"mode": "peer", "listen": [f"tls/127.0.0.1:{port}"],
+                                      "multicast_scouting": False, "tls": tls},
               "controller": {"state_host": "127.0.0.1", "state_port": 0}}
-    client = {"cell": cell, "zenoh": {"mode": "peer", "connect": [f"tcp/127.0.0.1:{port}"],
-                                      "multicast_scouting": False}}
+    client = {"cell": cell, "zenoh": {"mode": "peer", "connect": [f"tls/127.0.0.1:{port}"],
+                                      "multicast_scouting": False, "tls": tls}}
     d = tmp_path / "daemon_cell.yaml"
     c = tmp_path / "client_cell.yaml"
     d.write_text(yaml.safe_dump(daemon))
     c.write_text(yaml.safe_dump(client))
-    return {"cell": cell, "port": port, "daemon": d, "client": c}
+    return {"cell": cell, "port": port, "daemon": d, "client": c, "keys": keys}
 
 
 @pytest.fixture
 def client_session(cell_files: dict):
+    """A supervisor's session on the cell of ``cell_files`` (it may query and arm)."""
     from arcloop.bus.session import open_session
     from arcloop.config.cell import load_cell_config
 
-    session = open_session(load_cell_config(cell_files["client"]))
+    session = open_session(load_cell_config(cell_files["client"]), identity="supervisor")
     yield session
     session.close()
 

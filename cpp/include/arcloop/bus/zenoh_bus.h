@@ -18,6 +18,11 @@ struct ZenohOptions {
   std::vector<std::string> connect;      ///< endpoints to connect to
   bool multicast_scouting{false};        ///< UDP multicast discovery (off in tests)
   int retry_max_ms{1000};                ///< longest wait between reconnection attempts (ms)
+  /// The whole Zenoh config as JSON, built by arcloop.bus.session.zenoh_config_dict (mutual TLS and
+  /// access control on a tls/ cell, docs/reliability.md). When set, it is used as is and the fields
+  /// above are only descriptive; the daemon always sets it (the one place a session's config is built).
+  /// Empty: a plain session from the fields above (the bus's own tests).
+  std::string config_json;
 };
 
 /// Opens a Zenoh session. Throws std::runtime_error with Zenoh's message on failure.

@@ -75,6 +75,8 @@ class Daemon {
   bool hses_stalled_{false};
   double hses_stall_since_{0.0};
   std::atomic<long> bad_frames_{0};
+  std::atomic<long> speed_queries_{0};  ///< speed/plan queries received (answered or refused)
+  std::atomic<long> layer_queries_{0};  ///< daemon/layer queries received (armed or refused)
 
   // Latest controller state: written by the state thread (try-lock: a busy slot skips one
   // packet rather than block), read by the telemetry thread.

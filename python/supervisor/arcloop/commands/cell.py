@@ -1,6 +1,11 @@
-"""``arcloop cell check``: commission a cell without welding.
+"""``arcloop cell check``: commission a cell without welding; ``arcloop cell keys``: make its keys.
 
     arcloop cell check --cell twin|CELL.yaml [--config CELL.yaml] [--json] [--seconds 2]
+    arcloop cell keys --out DIR [--host ADDR ...] [--days 3650]
+
+``cell keys`` writes the cell's CA and the mutual-TLS certificate of each process (daemon, supervisor,
+twin, viewer) into DIR, every file 0600 (arcloop.bus.certs; docs/reliability.md). Exit 0, 2 when DIR
+is a file or cannot be written.
 
 Checks, in order, what a build needs and says for each problem how to fix it in one sentence:
 
@@ -29,7 +34,12 @@ from typing import Any
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="cell_command", metavar="{check}", required=True)
+    sub = p.add_subparsers(dest="cell_command", metavar="{check,keys}", required=True)
+    k = sub.add_parser("keys", help="make the cell's CA and the mutual-TLS certificates of its processes")
+    k.add_argument("--out", required=True, help="folder to write ca.pem, ca.key and <identity>.pem/.key into")
+    k.add_argument("--host", action="append", default=[], help="an address or host name peers dial to reach "
+                   "the daemon (repeatable; default 127.0.0.1 and localhost)")
+    k.add_argument("--days", type=int, default=3650, help="validity of the certificates (days; default 3650)")
     c = sub.add_parser("check", help="commission a cell without welding: controller, daemon, state stream, camera")
     c.add_argument("--cell", default="twin", help="twin (start the twin, with --config as its cell YAML) or a "
                                                  "cell YAML (a real cell and its running daemon); default: twin")
@@ -186,7 +196,26 @@ def _print_table(report: dict[str, Any]) -> None:
     print("  ok: everything a build needs holds" if report["ok"] else f"  {len(report['problems'])} problem(s)")
 
 
+def _keys(args: argparse.Namespace) -> int:
+    from arcloop.bus.certs import DEFAULT_SANS, IDENTITIES, KeysError, make_cell_keys
+
+    if args.days < 1:
+        print(f"arcloop cell keys: --days: expected a positive number of days, got {args.days}", file=sys.stderr)
+        return 2
+    try:
+        keys = make_cell_keys(args.out, sans=tuple(args.host) or DEFAULT_SANS, days=args.days)
+    except KeysError as e:
+        print(f"arcloop cell keys: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({"folder": str(keys.folder), "ca": str(keys.ca),
+                      "identities": {i: {"certificate": str(keys.certificate(i)), "private_key": str(keys.private_key(i))}
+                                     for i in IDENTITIES}}))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.cell_command == "keys":
+        return _keys(args)
     from arcloop.cli import DEFAULT_CELL_CONFIG
     from arcloop.loop.cells import RealCell, TwinOptions, open_cell
 

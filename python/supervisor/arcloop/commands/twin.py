@@ -103,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_cell(args: argparse.Namespace) -> int:
+    import dataclasses
     import json
     import os
     import signal
@@ -110,7 +111,7 @@ def _run_cell(args: argparse.Namespace) -> int:
     import threading
 
     from arcloop.bus.session import open_session
-    from arcloop.config.cell import ZenohConfig, load_cell_config
+    from arcloop.config.cell import load_cell_config
     from arcloop.util.paths import CONFIG_DIR
     from arcloop.plan.planner import Plan
     from arcloop.twin.cell import TwinCell, TwinSettings
@@ -121,8 +122,10 @@ def _run_cell(args: argparse.Namespace) -> int:
     plan = Plan.load(args.plan)
     params = load_plant_params(args.plant or CONFIG_DIR / "twin" / "plant.yaml")
     state_to = parse_host_port(args.state_to) if args.state_to else None
-    zcfg = ZenohConfig(mode="client", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
-    session = open_session(zcfg)
+    # --connect: a client of the daemon's endpoint, with the keys of the cell YAML (mutual TLS on a tls/ cell).
+    zcfg = dataclasses.replace(cfg.zenoh, mode="client", connect=args.connect, listen=[],
+                               multicast_scouting=False) if args.connect else cfg.zenoh
+    session = open_session(zcfg, identity="twin", cell=cfg.cell)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())

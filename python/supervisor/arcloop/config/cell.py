@@ -7,6 +7,7 @@ both sides validate the same file the same way. See README "Config" for every ke
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,25 @@ _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws|unixsock-stream)/.+$")
 
 
 @dataclass
+class TlsConfig:
+    """The mutual-TLS keys of this process on the cell's Zenoh network (``arcloop cell keys --out DIR``
+    makes them; docs/reliability.md). ``{identity}`` in a path is replaced by the process's identity
+    (daemon, supervisor, twin, viewer), so one cell YAML serves every process. Relative paths are
+    relative to the cell YAML's folder."""
+
+    ca_certificate: str = field("", doc="The cell CA's certificate (PEM): a peer is admitted only with a "
+                                "certificate it signed.")
+    certificate: str = field("", doc="This process's certificate (PEM); its common name is its identity "
+                             "in the access control, e.g. keys/{identity}.pem.")
+    private_key: str = field("", doc="This process's private key (PEM, file mode 0600), e.g. "
+                             "keys/{identity}.key.")
+
+    def paths(self) -> dict[str, str]:
+        return {"ca_certificate": self.ca_certificate, "certificate": self.certificate,
+                "private_key": self.private_key}
+
+
+@dataclass
 class ZenohConfig:
     mode: str = field("peer", doc="Zenoh session mode.", choices=("peer", "client", "router"))
     listen: list[str] = field(default_factory=list, doc="Endpoints to listen on, e.g. tcp/127.0.0.1:7447.")
@@ -25,12 +45,28 @@ class ZenohConfig:
     multicast_scouting: bool = field(False, doc="UDP multicast discovery; off for tests and isolated cells.")
     retry_max_ms: int = field(1000, doc="Longest wait between attempts to (re)connect a connect endpoint (ms); "
                               "the first retry is after 50 ms.", min=50)
+    tls: TlsConfig = field(default_factory=TlsConfig, doc="Mutual-TLS keys for tls/ endpoints (required with "
+                           "them).")
+    allow_plain: bool = field(False, doc="Allow unencrypted, unauthenticated endpoints (tcp/, udp/, ...): "
+                              "anyone who reaches them may publish heights and arm layers. For isolated "
+                              "tests only; a cell uses tls/ endpoints.")
+
+    def uses_tls(self) -> bool:
+        return any(ep.startswith("tls/") for ep in self.listen + self.connect)
 
     def validate(self) -> None:
         for name in ("listen", "connect"):
             for i, ep in enumerate(getattr(self, name)):
                 if not _ENDPOINT.match(ep):
-                    raise ConfigError(f"{name}[{i}]: expected an endpoint like tcp/HOST:PORT, got {ep!r}")
+                    raise ConfigError(f"{name}[{i}]: expected an endpoint like tls/HOST:PORT, got {ep!r}")
+                if not ep.startswith("tls/") and not self.allow_plain:
+                    raise ConfigError(f"{name}[{i}]: expected a tls/HOST:PORT endpoint (mutual TLS), got {ep!r} "
+                                      f"(allow_plain: true allows an unauthenticated cell)")
+        if self.uses_tls():
+            for key, value in self.tls.paths().items():
+                if not value:
+                    raise ConfigError(f"tls.{key}: required with tls/ endpoints (arcloop cell keys --out DIR "
+                                      f"makes the files)")
         if self.mode == "client" and not self.connect:
             raise ConfigError("connect: a client session needs at least one endpoint to connect to")
 
@@ -208,8 +244,14 @@ class CellConfig:
 
 
 def load_cell_config(path: str | Path, override: dict | None = None) -> CellConfig:
-    """Loads and validates a cell config; raises ConfigError naming the file and key."""
-    return schema.load(CellConfig, path, override)
+    """Loads and validates a cell config; raises ConfigError naming the file and key. Relative key
+    paths (zenoh.tls) are made absolute against the file's folder."""
+    cfg = schema.load(CellConfig, path, override)
+    tls, folder = cfg.zenoh.tls, Path(path).absolute().parent
+    for key, value in tls.paths().items():
+        if value and not Path(value).is_absolute():
+            setattr(tls, key, os.path.normpath(folder / value))
+    return cfg
 
 
 def cell_config_json(path: str) -> str:
@@ -221,4 +263,8 @@ def cell_config_json(path: str) -> str:
     from arcloop.util.paths import repo_path
 
     data["_urdf"] = str(repo_path(cfg.urdf))
+    from arcloop.bus.session import zenoh_config_dict
+
+    # The daemon opens its session from this (arcloop.bus.session builds every session's Zenoh config).
+    data["_zenoh_config"] = zenoh_config_dict(cfg.zenoh, cfg.cell, "daemon")
     return json.dumps(data)

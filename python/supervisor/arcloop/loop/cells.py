@@ -21,6 +21,7 @@ from typing import Any, Callable, Protocol
 import yaml
 
 from arcloop.bus.keys import Keys
+from arcloop.bus.certs import make_cell_keys
 from arcloop.bus.session import open_session
 from arcloop.config import schema
 from arcloop.config.cell import CellConfig, load_cell_config
@@ -180,7 +181,7 @@ class RealCell:
         from arcloop.dx200.client import Dx200Client
 
         cfg = load_cell_config(cell_yaml)
-        session = open_session(cfg)
+        session = open_session(cfg, identity="supervisor")
         if cfg.controller.protocol == "hses":
             from arcloop.dx200.hses_client import HsesClient
 
@@ -236,8 +237,14 @@ class LoopbackTwin:
         data = schema.to_dict(base)
         # The daemon is the cell's Zenoh router: the supervisor and the twin are its clients, so
         # everything routes through it (and any other client on the machine can join the cell).
-        data["zenoh"] = {"mode": "router", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [],
-                         "multicast_scouting": False, "retry_max_ms": 1000}
+        # Mutual TLS with keys made for this build (run/keys): only this build's processes hold a
+        # certificate of its CA, and the daemon's access control gives each its part (docs/reliability.md).
+        keys = make_cell_keys(run / "keys", cell=base.cell)
+        tls = {"ca_certificate": str(keys.ca), "certificate": str(keys.folder / "{identity}.pem"),
+               "private_key": str(keys.folder / "{identity}.key")}
+        endpoint = f"tls/127.0.0.1:{port}"
+        data["zenoh"] = {"mode": "router", "listen": [endpoint], "connect": [],
+                         "multicast_scouting": False, "retry_max_ms": 1000, "tls": tls}
         data["controller"].update({"kind": "twin", "host": "127.0.0.1", "state_host": "127.0.0.1", "state_port": udp})
         hses = base.controller.protocol == "hses"
         if hses:   # the daemon polls the twin's HSES server: its ports are chosen here, before both start
@@ -265,15 +272,15 @@ class LoopbackTwin:
         run.mkdir(parents=True, exist_ok=True)
         daemon_cfg = run / "daemon_cell.yaml"
         atomic_write_bytes(daemon_cfg, yaml.safe_dump(data, sort_keys=False).encode())
-        client = dict(data, zenoh={"mode": "peer", "connect": [f"tcp/127.0.0.1:{port}"], "listen": [],
-                                   "multicast_scouting": False, "retry_max_ms": 1000})
+        client = dict(data, zenoh={"mode": "peer", "connect": [endpoint], "listen": [],
+                                   "multicast_scouting": False, "retry_max_ms": 1000, "tls": tls})
         # The stream watch counts wall time; the twin's controller runs up to time_scale x faster, so its
         # timeout shrinks with it (at least 0.5 s of wall time: host jitter must not read as a lost stream).
         safety = dict(client.get("safety", {}))
         safety["stream_timeout_s"] = max(0.5, float(base.safety.stream_timeout_s) / max(1.0, opts.time_scale))
         client["safety"] = safety
         self.config = schema.from_mapping(CellConfig, client, "<twin cell>")
-        self.session = open_session(self.config)
+        self.session = open_session(self.config, identity="supervisor")
         genicam = self._genicam = base.camera.source.kind == "genicam"
         if genicam:   # one twin GigE Vision camera per address (GVCP's port is fixed): taken for the build
             from arcloop.twin.gv_feed import GvcpLock
@@ -288,7 +295,7 @@ class LoopbackTwin:
         else:   # the daemon waits for the twin's camera: the twin starts once the daemon's router listens
             self._wait_listening(port, 20.0)
         cmd = [sys.executable, "-m", "arcloop", "twin", "--log-level", "warning", "--config", str(daemon_cfg), "run",
-               "--plan", str(plan_path), "--connect", f"tcp/127.0.0.1:{port}", "--state-to", f"127.0.0.1:{udp}",
+               "--plan", str(plan_path), "--connect", endpoint, "--state-to", f"127.0.0.1:{udp}",
                "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed)]
         # Each fault fires once per build folder: the twin records what fired, a resumed twin skips it.
         fired_file = run / "twin_faults_fired.json"
