@@ -95,7 +95,7 @@ class Daemon:
 
     def heights(self, i, timeout_s):
         h = self.heights_of(i)
-        return {"layer": i, "height_mm": [None if not np.isfinite(x) else float(x) for x in h],
+        return {"layer": i, "job": f"P_L{i:03d}", "height_mm": [None if not np.isfinite(x) else float(x) for x in h],
                 "count": [5] * N, "spread_mm": [0.1] * N}
 
 
@@ -279,3 +279,40 @@ def test_a_dry_run_welds_nothing_and_does_not_pause_on_missing_heights(tmp_path)
     assert ctl.started == ["P_L000", "P_L001", "P_L002"]
     assert all(r.state == "complete" for r in store.layers())
     assert not store.events("standoff") and "dry run" in store.events("job_sent")[0]["message"]
+
+
+class ForgedHeightsDaemon(Daemon):
+    """Answers layer 1 with a forged heights message (``forge(msg)`` changes the real one)."""
+
+    def __init__(self, forge):
+        super().__init__()
+        self.forge = forge
+
+    def heights(self, i, timeout_s):
+        msg = super().heights(i, timeout_s)
+        return self.forge(msg) if i == 1 else msg
+
+
+@pytest.mark.parametrize("forge, reason", [
+    (lambda m: {**m, "height_mm": m["height_mm"][:2]}, "'height_mm' has 2 values, expected"),
+    (lambda m: {**m, "height_mm": [float("nan")] * N}, r"'height_mm'\[0\] is nan"),
+    (lambda m: {**m, "height_mm": ["3"] * N}, r"'height_mm'\[0\] is '3'"),
+    (lambda m: {**m, "job": "P_L999"}, "'job' is 'P_L999', expected 'P_L001'"),
+    (lambda m: {**m, "layer": 999}, "'layer' is 999, expected 1"),
+    (lambda m: [1, 2], "expected a JSON object, got list"),
+    (lambda m: {**m, "count": [-1] * N}, "'count' must hold non-negative integers"),
+])
+def test_a_bad_heights_message_pauses_its_layer_and_records_nothing(tmp_path, forge, reason):
+    store, ctl = _store(tmp_path), Controller()
+    seq = Sequencer(store, Plan(), ctl, ForgedHeightsDaemon(forge), SETTINGS, lambda i, pl, v: Written(i))
+    with pytest.raises(Paused, match=r"layer 1: the heights message was refused \(" + reason):
+        seq.run()
+    assert seq.bad_messages == 1
+    assert store.layer(1).state == "welded"            # on the part; its heights asked again on resume
+    assert ctl.started == ["P_L000", "P_L001"]          # layer 2 was not started on a forged measurement
+    bad = store.events("bad_message")
+    assert [e["layer"] for e in bad] == [1] and bad[0]["message"].startswith("heights refused: ")
+    # resumed with the daemon's true message, the layer completes and the build goes on
+    seq2 = Sequencer(store, Plan(), ctl, Daemon(), SETTINGS, lambda i, pl, v: Written(i))
+    assert seq2.run() == "complete"
+    assert ctl.started == ["P_L000", "P_L001", "P_L002"]

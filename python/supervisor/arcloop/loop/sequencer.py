@@ -28,6 +28,7 @@ from typing import Any, Callable, Protocol, Sequence
 import numpy as np
 
 from arcloop.config.cell import SafetyConfig
+from arcloop.loop.heights_check import check_heights
 from arcloop.loop.control_law import certified_speeds, corrected_targets, speed_request
 from arcloop.loop.job_watch import HealthCheck, JobVerdict, StreamWatch
 from arcloop.loop.settings import LoopSettings
@@ -142,6 +143,8 @@ class Sequencer:
         self.dry_run = dry_run
         self.reweld_aborted = reweld_aborted
         self.before_weld = before_weld
+        #: heights messages refused at the boundary (arcloop.loop.heights_check); each paused its layer
+        self.bad_messages = 0
         self._stop_requested = False
 
     # ---- Ctrl-C: finish the layer in progress, then stop --------------------------------
@@ -248,6 +251,17 @@ class Sequencer:
         if rec.state in ("welded", "dry"):
             msg = self.daemon.heights(i, self.s.heights_timeout_s if not resumed_welded else 2.0)
             n = len(pl["h_d"])
+            if msg is not None:
+                job = written.main if just_welded else self.store.layer(i).job_name
+                reason = check_heights(msg, i, job, n)
+                if reason is not None:
+                    # A message that is not this layer's must not steer the next one: nothing is recorded,
+                    # the layer stays welded and its heights are asked for again on resume.
+                    self.bad_messages += 1
+                    log.warning("layer %d: refused a heights message: %s", i, reason)
+                    self.store.event("bad_message", f"heights refused: {reason}", layer=i)
+                    raise Paused(f"layer {i}: the heights message was refused ({reason}): nothing was recorded; "
+                                 f"check the daemon and the cell's network, then resume")
             if msg is None:
                 h = np.full(n, np.nan)
                 count = np.zeros(n, int)
