@@ -59,7 +59,7 @@ void Daemon::StartStateSource() {
   if (protocol != "hses") {
     state_receiver_ = std::make_unique<StateReceiver>(
         controller.at("state_host").get<std::string>(), controller.at("state_port").get<int>(),
-        [this](double t, const Dx200State& s) { OnState(t, s); });
+        [this](double t, const Dx200State& s) { OnState(t, s); }, controller.at("host").get<std::string>());
     Log(LogLevel::kInfo, "reading the DX200 state stream on udp ", controller.at("state_host").get<std::string>(),
         ":", state_receiver_->port());
     return;
@@ -130,6 +130,7 @@ nlohmann::json Daemon::Status() const {
           {"state_port", state_port()},
           {"state_packets", state_receiver_ ? state_receiver_->packets() : 0},
           {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0},
+          {"state_foreign_packets", state_receiver_ ? state_receiver_->foreign_packets() : 0},
           {"hses", hses_poller_ ? hses_poller_->StatusJson() : nlohmann::json()},
           {"speed_plans", speed_service_.solved()},
           {"speed_queries", speed_queries_.load()},

@@ -50,3 +50,28 @@ def test_state_packets_reach_robot_state_and_bad_ones_are_counted(cell_files, cl
             assert status["state_packets"] >= 1
     finally:
         sub.undeclare()
+
+
+def test_state_packets_from_another_address_than_the_controllers_are_dropped(cell_files, client_session):
+    """The controller is at 127.0.0.2 in this config: our packets from 127.0.0.1 are a stranger's."""
+    import yaml
+
+    data = yaml.safe_load(cell_files["daemon"].read_text())
+    data["controller"]["host"] = "127.0.0.2"
+    cell_files["daemon"].write_text(yaml.safe_dump(data))
+    keys = Keys(cell_files["cell"])
+    with DaemonProcess(cell_files["daemon"], cell_files["cell"], client_session):
+        port = get_json(client_session, keys.daemon_status)[0]["state_port"]
+        s = core.Dx200State()
+        s.flags = 0x08 | 0x800
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+            for k in range(500):
+                s.clock = 1000 + k
+                udp.sendto(core.encode_dx200_state(s), ("127.0.0.1", port))
+        deadline = time.monotonic() + 5
+        status = get_json(client_session, keys.daemon_status)[0]
+        while status["state_foreign_packets"] < 500 and time.monotonic() < deadline:
+            time.sleep(0.05)
+            status = get_json(client_session, keys.daemon_status)[0]
+        assert status["state_foreign_packets"] == 500
+        assert status["state_packets"] == 0 and status["measurement"]["joint_states"] == 0

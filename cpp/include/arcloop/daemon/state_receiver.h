@@ -21,14 +21,17 @@ class StateReceiver {
 
   StateReceiver(const StateReceiver&) = delete;
   StateReceiver& operator=(const StateReceiver&) = delete;
-  /// Binds host:port (port 0: a free one; see port()). Throws std::runtime_error naming the
-  /// address when it cannot bind.
-  StateReceiver(const std::string& host, int port, Sink sink);
+  /// Binds host:port (port 0: a free one; see port()). `source` (an IPv4 address or a host name,
+  /// resolved once here; empty: any) is the controller's address: a datagram from any other address
+  /// is counted in foreign_packets() and dropped, never decoded. Throws std::runtime_error naming the
+  /// address when it cannot bind or `source` does not resolve.
+  StateReceiver(const std::string& host, int port, Sink sink, const std::string& source = "");
   ~StateReceiver();
 
   int port() const { return port_; }
   long packets() const { return packets_.load(); }
   long bad_packets() const { return bad_packets_.load(); }
+  long foreign_packets() const { return foreign_packets_.load(); }  ///< from another address than `source`
   void Stop();
 
  private:
@@ -39,6 +42,9 @@ class StateReceiver {
   std::atomic<bool> stop_{false};
   std::atomic<long> packets_{0};
   std::atomic<long> bad_packets_{0};
+  std::atomic<long> foreign_packets_{0};
+  bool check_source_{false};
+  std::uint32_t source_addr_{0};  ///< network byte order
   std::thread thread_;
 };
 
