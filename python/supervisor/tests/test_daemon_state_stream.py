@@ -68,6 +68,8 @@ def test_state_packets_from_another_address_than_the_controllers_are_dropped(cel
             for k in range(500):
                 s.clock = 1000 + k
                 udp.sendto(core.encode_dx200_state(s), ("127.0.0.1", port))
+                if k % 25 == 24:
+                    time.sleep(0.005)   # stay within the receive buffer: every packet must be seen
         deadline = time.monotonic() + 5
         status = get_json(client_session, keys.daemon_status)[0]
         while status["state_foreign_packets"] < 500 and time.monotonic() < deadline:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import secrets
 import subprocess
 import sys
 import time
@@ -245,7 +246,10 @@ class LoopbackTwin:
         endpoint = f"tls/127.0.0.1:{port}"
         data["zenoh"] = {"mode": "router", "listen": [endpoint], "connect": [],
                          "multicast_scouting": False, "retry_max_ms": 1000, "tls": tls}
-        data["controller"].update({"kind": "twin", "host": "127.0.0.1", "state_host": "127.0.0.1", "state_port": udp})
+        # The twin's controller is not anonymous: a login made for this build (only its config files,
+        # 0600, hold it), on 127.0.0.1 only.
+        data["controller"].update({"kind": "twin", "host": "127.0.0.1", "state_host": "127.0.0.1", "state_port": udp,
+                                   "ftp_user": "arcloop", "ftp_password": secrets.token_urlsafe(18)})
         hses = base.controller.protocol == "hses"
         if hses:   # the daemon polls the twin's HSES server: its ports are chosen here, before both start
             data["controller"].update({"hses_port": free_udp_port(), "hses_file_port": free_udp_port()})
@@ -271,7 +275,7 @@ class LoopbackTwin:
         data["urdf"] = str(repo_path(base.urdf))
         run.mkdir(parents=True, exist_ok=True)
         daemon_cfg = run / "daemon_cell.yaml"
-        atomic_write_bytes(daemon_cfg, yaml.safe_dump(data, sort_keys=False).encode())
+        atomic_write_bytes(daemon_cfg, yaml.safe_dump(data, sort_keys=False).encode(), mode=0o600)
         client = dict(data, zenoh={"mode": "peer", "connect": [endpoint], "listen": [],
                                    "multicast_scouting": False, "retry_max_ms": 1000, "tls": tls})
         # The stream watch counts wall time; the twin's controller runs up to time_scale x faster, so its
@@ -325,7 +329,8 @@ class LoopbackTwin:
             self.client = HsesClient("127.0.0.1", ready["hses_port"], ready["hses_file_port"], timeout_s=2.0)
         else:
             self.client = Dx200Client(host="127.0.0.1", command_port=ready["command_port"],
-                                      ftp_port=ready["ftp_port"], timeout_s=10.0)
+                                      ftp_port=ready["ftp_port"], ftp_user=self.config.controller.ftp_user,
+                                      ftp_password=self.config.controller.ftp_password, timeout_s=10.0)
         self.client.connect()
         self.controller = ControllerLink(self.client, self.config.safety.poll_s)
         self.twin = TwinLink(self.session, Keys(self.config.cell))

@@ -200,7 +200,15 @@ class TwinCell:
         X_WS0 = core.forward_kinematics(self.model, "d500b", np.asarray(plan.q_pos[0, 0], float))
         self.X_SP = np.linalg.inv(X_WS0) @ np.asarray(plan.X_WP[0], float)
         self.camera_q = self._camera_joints()
-        self.emu = Dx200Emulator(host="127.0.0.1", state_to=state_to, time_scale=settings.time_scale)
+        ctl = cfg.controller
+        if not ctl.ftp_password:
+            # An empty password is an open door (anyone on the host may replace the running job): said, not
+            # refused, as the stock config's tests log in so; arcloop build's twin gets a login per build.
+            log.warning("controller.ftp_password is empty: the twin's FTP server (%s) lets anyone who reaches it "
+                        "replace jobs", ctl.host)
+        # The controller's servers (FTP, port 80, HSES) on the cell YAML's address only, with its login.
+        self.emu = Dx200Emulator(host=ctl.host, state_to=state_to, time_scale=settings.time_scale,
+                                 ftp_user=ctl.ftp_user, ftp_password=ctl.ftp_password)
         # Where the camera robot was left: the twin starts it at the plan's first camera pose; from there
         # only the layers' camera jobs (RB2) move it.
         self.emu.set_robot2(self.camera_q[0])

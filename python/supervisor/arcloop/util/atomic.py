@@ -6,8 +6,9 @@ import tempfile
 from pathlib import Path
 
 
-def write_bytes(path: str | Path, data: bytes) -> Path:
-    """Writes `data` to `path` atomically (mode 0644); returns the path."""
+def write_bytes(path: str | Path, data: bytes, mode: int = 0o644) -> Path:
+    """Writes `data` to `path` atomically (mode 0644 unless told: 0600 for a file with a secret);
+    returns the path."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
@@ -16,7 +17,7 @@ def write_bytes(path: str | Path, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600
+        os.chmod(tmp, mode)  # mkstemp creates 0600
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -97,7 +97,7 @@ class Dx200Emulator:
                  max_packet_rate_hz: float = 2000.0, command_timeout_s: float = 30.0,
                  interpolation: str = "tcp", payload_timeout_s: float = 2.0, ftp_password: str = "",
                  urdf_path: str | Path | None = None, hses_port: int | None = 0,
-                 hses_file_port: int = 0) -> None:
+                 hses_file_port: int = 0, ftp_user: str = "ftp") -> None:
         if not (time_scale > 0 and math.isfinite(time_scale)):
             raise ValueError(f"time_scale: expected a positive number, got {time_scale}")
         if interpolation not in ("joint", "tcp"):
@@ -121,7 +121,7 @@ class Dx200Emulator:
             self.validation.limits = self.limits
         self.command_timeout_s = command_timeout_s
         self.payload_timeout_s = payload_timeout_s
-        self.ftp_password = ftp_password
+        self.ftp_user, self.ftp_password = ftp_user, ftp_password
         self._store = JobStore(jobs_dir, self.validation)
         self.jobs_dir = self._store.directory
         self._lock = threading.RLock()
@@ -222,7 +222,8 @@ class Dx200Emulator:
     def start(self) -> dict[str, int]:
         """Binds the servers and starts the threads; returns :attr:`ports`."""
         ftp = self._ftp = JobFtpServer(self._store, self.host, self._req_ftp_port, self.ftp_password,
-                                       refuse=lambda name: self.refuse_upload(name) if self.refuse_upload else None)
+                                       refuse=lambda name: self.refuse_upload(name) if self.refuse_upload else None,
+                                       user=self.ftp_user)
         cmd = self._cmd = CommandServer(self.host, self._req_cmd_port, self.handle_command, self.command_timeout_s,
                                         self.payload_timeout_s)
         self._clock.open()

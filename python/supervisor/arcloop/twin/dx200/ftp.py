@@ -46,7 +46,7 @@ class JobFtpServer:
     """An FTP server on ``host:port`` (0: a free one, see :attr:`port`) serving ``store`` as ``JOB``."""
 
     def __init__(self, store: JobStore, host: str, port: int, password: str = "",
-                 refuse: Callable[[str], str | None] | None = None) -> None:
+                 refuse: Callable[[str], str | None] | None = None, user: str = "ftp") -> None:
         # pyftpdlib logs every session at INFO on its own logger: keep it to warnings unless arcloop debugs
         if not logging.getLogger("arcloop").isEnabledFor(logging.DEBUG):
             logging.getLogger("pyftpdlib").setLevel(logging.WARNING)
@@ -160,7 +160,8 @@ class JobFtpServer:
                 self.respond("550 STOU is not supported by the controller.")
 
         auth = DummyAuthorizer()
-        auth.add_user("ftp", password, self._root, perm="elrdw")
+        # The only login (no anonymous user): who may replace a job is who knows the cell YAML's password.
+        auth.add_user(user, password, self._root, perm="elrdw")
         ControllerFTPHandler.authorizer = auth
         self._server = FTPServer((host, port), ControllerFTPHandler, ioloop=IOLoop())  # own loop per emulator
         self._server.max_cons = 8
