@@ -105,7 +105,7 @@ def secure_cell(tmp_path: Path):
     daemon_yaml.write_text(yaml.safe_dump({
         "cell": cell, "zenoh": {"mode": "router", "listen": [endpoint], "multicast_scouting": False, "tls": tls},
         "controller": {"state_host": "127.0.0.1", "state_port": 0}}))
-    client = ZenohConfig(mode="client", connect=[endpoint], tls=load_cell_config(daemon_yaml).zenoh.tls)
+    client = ZenohConfig(mode="peer", connect=[endpoint], tls=load_cell_config(daemon_yaml).zenoh.tls)
     sup = open_session(client, identity="supervisor", cell=cell)
     try:
         with DaemonProcess(daemon_yaml, cell, sup) as d:
