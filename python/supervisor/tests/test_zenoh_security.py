@@ -6,6 +6,7 @@ message it refuses reaches nobody.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import stat
@@ -158,7 +159,9 @@ def test_a_viewer_reads_but_cannot_publish_heights_arm_a_layer_or_ask_for_a_plan
 
     keys = Keys(secure_cell["cell"])
     sup = secure_cell["supervisor"]
-    viewer = open_session(secure_cell["client"], identity="viewer", cell=secure_cell["cell"])
+    # A viewer connects as a client: it reaches the others through the daemon, the router
+    viewer = open_session(dataclasses.replace(secure_cell["client"], mode="client"), identity="viewer",
+                          cell=secure_cell["cell"])
     try:
         got_sup: list[bytes] = []
         got_viewer: list[str] = []
@@ -172,6 +175,7 @@ def test_a_viewer_reads_but_cannot_publish_heights_arm_a_layer_or_ask_for_a_plan
         sup.put(keys.build_status, json.dumps({"layer": 1}))
         # what it may not: publish heights, arm a layer, ask for a plan (the daemon never sees them)
         viewer.put(keys.layer_heights(7), json.dumps({"layer": 7, "heights_mm": [1.0, 2.0]}))
+        # (only the daemon publishes heights: a viewer's, as a twin's, would be refused alike)
         assert get_json(viewer, keys.daemon_layer, payload=_LAYER, timeout_s=1.0) == []
         req = {"dh_target": [1.6] * 8, "a": -0.37, "b": 1.215, "v_min": 3.0, "v_max": 17.0, "beta": 0.11}
         assert get_json(viewer, keys.speed_plan, payload=req, timeout_s=1.0) == []
