@@ -5,6 +5,8 @@ cd "$(dirname "$0")/.."
 PY=.venv/bin/python
 echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
+echo "== The daemon's query round trip over mutual TLS + access control vs plain TCP (bench/zenoh_tls_bench.py)"
+ARCLOOPD=${ARCLOOPD:-build/arcloopd} $PY bench/zenoh_tls_bench.py
 echo "== Flame tracking per frame, C++ vs the lab's NumPy+OpenCV-Python method (bench/flame_tracker_bench.py)"
 $PY bench/flame_tracker_bench.py --build build
 echo "== Camera frame message, core codec vs struct+numpy (bench/frame_message_bench.py)"
