@@ -36,7 +36,7 @@ def _cell_yaml(tmp_path: Path, command_port: int, ftp_port: int) -> Path:
     data["controller"].update({"kind": "dx200", "command_port": command_port, "ftp_port": ftp_port,
                                "timeout_s": 1.0})
     data["zenoh"] = {"mode": "peer", "listen": [], "connect": [f"tcp/127.0.0.1:{free_tcp_port()}"],
-                     "multicast_scouting": False}
+                     "multicast_scouting": False, "allow_plain": True}   # no daemon here: no keys needed
     data["urdf"] = str(REPO / "urdf" / "cell.urdf")
     p = tmp_path / "cell.yaml"
     p.write_text(yaml.safe_dump(data))

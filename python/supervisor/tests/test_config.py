@@ -16,12 +16,13 @@ def test_repository_cell_config_is_valid():
     cfg = load_cell_config(REPO / "config" / "cell.yaml")
     assert cfg.cell == "twin"
     assert cfg.zenoh.multicast_scouting is False
-    assert all(ep.startswith("tcp/127.0.0.1:") for ep in cfg.zenoh.listen)
+    assert all(ep.startswith("tls/127.0.0.1:") for ep in cfg.zenoh.listen)   # mutual TLS by default
+    assert cfg.zenoh.tls.certificate == str(REPO / "config" / "keys" / "{identity}.pem")
 
 
 def test_defaults_then_file_then_override(tmp_path):
     f = tmp_path / "c.yaml"
-    f.write_text("cell: a\nzenoh:\n  mode: client\n  connect: ['tcp/127.0.0.1:1']\n")
+    f.write_text("cell: a\nzenoh:\n  mode: client\n  connect: ['tcp/127.0.0.1:1']\n  allow_plain: true\n")
     cfg = load_cell_config(f, override={"cell": "b"})
     assert cfg.cell == "b" and cfg.zenoh.mode == "client" and cfg.controller.command_port == 80
 

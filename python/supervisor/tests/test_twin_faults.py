@@ -268,7 +268,8 @@ def test_twin_run_arms_its_faults_and_a_restart_on_the_record_does_not_repeat_th
     port = free_tcp_port()
     cfg = yaml.safe_load((REPO / "config/cell.yaml").read_text())
     cfg["cell"] = f"faults{port}"
-    cfg["zenoh"] = {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [], "multicast_scouting": False}
+    cfg["zenoh"] = {"mode": "peer", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [], "multicast_scouting": False,
+                    "allow_plain": True}   # the twin alone on loopback, as in its own tests
     cfg_path = tmp_path / "cell.yaml"
     cfg_path.write_text(yaml.safe_dump(cfg))
     record = tmp_path / "run" / "twin_faults_fired.json"
