@@ -136,6 +136,7 @@ nlohmann::json Daemon::Status() const {
           {"speed_queries", speed_queries_.load()},
           {"layer_queries", layer_queries_.load()},
           {"bad_frames", bad_frames_.load()},
+          {"frames_out_of_order", frames_out_of_order_.load()},
           {"camera_source", camera_source_ ? nlohmann::json{{"frames", camera_source_->frames()},
                                                             {"errors", camera_source_->errors()},
                                                             {"gaps", camera_source_->gaps()}}
@@ -183,13 +184,25 @@ void Daemon::StartMeasurement() {
   options.aggregation.min_count = 3;
   monitor_ = std::make_unique<LayerMonitor>(bus_, keys_, cell, camera, options);
   if (kind == "twin") {
-    frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this](const Sample& s) {
+    const int width = cam.at("width").get<int>(), height = cam.at("height").get<int>();
+    // One subscriber callback at a time (the bus's receive thread): the last index and time need no lock.
+    frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this, width, height](const Sample& s) {
       FrameHeader h;
       cv::Mat pixels;
-      if (DecodeFrameMessage(s.payload, &h, &pixels) != FrameDecodeStatus::kOk) {
-        bad_frames_.fetch_add(1);
+      if (DecodeFrameMessage(s.payload, &h, &pixels) != FrameDecodeStatus::kOk || h.width != width ||
+          h.height != height) {  // not a frame of this cell's camera
+        bad_frames_.fetch_add(1, std::memory_order_relaxed);
         return;
       }
+      // A camera counts every frame and its clock does not run back: an index that does not grow, or a
+      // time before the last frame's, is a replayed or stale frame, never measured.
+      if (last_frame_index_ >= 0 && (static_cast<std::int64_t>(h.frame_index) <= last_frame_index_ ||
+                                     h.timestamp_ns < last_frame_ns_)) {
+        frames_out_of_order_.fetch_add(1, std::memory_order_relaxed);
+        return;
+      }
+      last_frame_index_ = static_cast<std::int64_t>(h.frame_index);
+      last_frame_ns_ = h.timestamp_ns;
       monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index));
     });
   } else if (kind == "files") {

@@ -196,3 +196,36 @@ def test_a_viewer_reads_but_cannot_publish_heights_arm_a_layer_or_ask_for_a_plan
         s2.undeclare()
     finally:
         viewer.close()
+
+
+def test_twin_frames_of_another_size_or_replayed_are_counted_never_measured(secure_cell):
+    """Only the twin may publish frames (the access control); of its frames the daemon measures only
+    those of the camera's size whose index grows and whose time does not run back."""
+    import numpy as np
+
+    from arcloop import core
+
+    keys = Keys(secure_cell["cell"])
+    twin = open_session(dataclasses.replace(secure_cell["client"], mode="client"), identity="twin",
+                        cell=secure_cell["cell"])
+    try:
+        pub = twin.declare_publisher(keys.camera_frame)
+        time.sleep(0.5)
+        frame = np.zeros((240, 320), np.uint16)
+        sent = [(frame, 1_000_000, 5), (frame, 2_000_000, 6),      # measured
+                (frame, 2_000_000, 6), (frame, 3_000_000, 4),      # a replay, an old index
+                (frame, 1_500_000, 7),                             # time ran back
+                (np.zeros((120, 160), np.uint16), 4_000_000, 8)]   # not the camera's size
+        for pix, t_ns, index in sent:
+            pub.put(core.encode_frame_message(pix, t_ns, index))
+            time.sleep(0.05)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            st = _status(secure_cell["supervisor"], keys)
+            if st["frames_out_of_order"] + st["bad_frames"] >= 4:
+                break
+            time.sleep(0.05)
+        assert (st["frames_out_of_order"], st["bad_frames"], st["measurement"]["frames_in"]) == (3, 1, 2)
+        pub.undeclare()
+    finally:
+        twin.close()

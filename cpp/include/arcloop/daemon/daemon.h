@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <cstdint>
 #include <memory>
 #include <mutex>
 #include <thread>
@@ -74,7 +75,10 @@ class Daemon {
   std::array<Eigen::VectorXd, 3> pulses_per_degree_;  // of the cell model, by Machine
   bool hses_stalled_{false};
   double hses_stall_since_{0.0};
-  std::atomic<long> bad_frames_{0};
+  std::atomic<long> bad_frames_{0};          ///< twin frames not decodable or not the camera's size
+  std::atomic<long> frames_out_of_order_{0};  ///< twin frames whose index did not grow or time ran back
+  std::int64_t last_frame_index_{-1};         ///< the frame callback's own (one callback at a time)
+  std::int64_t last_frame_ns_{0};
   std::atomic<long> speed_queries_{0};  ///< speed/plan queries received (answered or refused)
   std::atomic<long> layer_queries_{0};  ///< daemon/layer queries received (armed or refused)
 

@@ -30,6 +30,8 @@ class DaemonLink:
         self.timeout_s = timeout_s
         self._alive = False
         self._heights: dict[int, dict] = {}
+        #: heights publications that were not a JSON object with a layer number (dropped)
+        self.bad_messages = 0
         self._cond = threading.Condition()
         self._threads: list[threading.Thread] = []
         self._token_sub = session.liveliness().declare_subscriber(keys.daemon_alive,
@@ -66,7 +68,10 @@ class DaemonLink:
                     msg = json.loads(s.payload.to_bytes())
                     layer = int(msg["layer"])
                 except (ValueError, KeyError, TypeError):
-                    log.warning("ignoring a malformed heights message on %s", s.key_expr)
+                    # Never fatal: counted and said; the sequencer checks what it takes (heights_check).
+                    self.bad_messages += 1
+                    log.warning("ignoring a malformed heights message on %s (%d so far)", s.key_expr,
+                                self.bad_messages)
                     continue
                 with self._cond:
                     self._heights[layer] = msg
