@@ -61,16 +61,3 @@ def test_fit_refuses_more_pairs_than_its_limit_at_once(tmp_path):
     assert r.returncode == 2
     assert _one_line(r) == (f"arcloop fit: error: {csv}: {MAX_PAIRS + 1} data lines, more than the limit of "
                             f"{MAX_PAIRS} calibration pairs (the robust fit's work grows as the square of the pairs)")
-
-
-def test_a_part_with_more_segments_than_the_daemon_arms_is_refused_before_planning(tmp_path):
-    from arcloop.config.part import MAX_SEGMENTS
-    from arcloop.config.schema import ConfigError
-
-    part = tmp_path / "part.yaml"
-    part.write_text(PART.read_text().replace("  segments: 50", "  segments: 100000000"))
-    from arcloop.config.part import load_part
-
-    with pytest.raises(ConfigError, match=rf"path\.segments: at most {MAX_SEGMENTS} segments per layer, "
-                                          r"got 100000000"):
-        load_part(part)

@@ -13,10 +13,6 @@ from arcloop.config.schema import ConfigError, field
 from arcloop.dx200 import constants as dx
 
 
-#: Most segments a layer may have: the daemon's daemon/layer limit (docs/protocol.md).
-MAX_SEGMENTS = 100_000
-
-
 @dataclass
 class PathConfig:
     kind: str = field("circle", doc="Torch path shape: a circle, or a closed polyline read from `csv`.",
@@ -39,10 +35,6 @@ class PathConfig:
             raise ConfigError("csv: required for a polyline path")
         if self.segments is not None and self.segments < 3:
             raise ConfigError(f"segments: a closed path needs at least 3 segments, got {self.segments}")
-        if self.segments is not None and self.segments > MAX_SEGMENTS:
-            # the daemon arms at most this many (cpp/include/arcloop/daemon/message_limits.h): refused here,
-            # before planning, instead of planning for minutes a layer no daemon would take
-            raise ConfigError(f"segments: at most {MAX_SEGMENTS} segments per layer, got {self.segments}")
 
 
 @dataclass
