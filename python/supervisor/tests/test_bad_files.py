@@ -50,14 +50,3 @@ def test_store_create_in_a_folder_that_cannot_hold_it(tmp_path):
     afile.write_text("x")
     with pytest.raises(StoreError, match=r"afile/build\.sqlite: cannot create the build store \(.+\)"):
         BuildStore.create(afile / "build.sqlite", {})
-
-
-def test_fit_refuses_more_pairs_than_its_limit_at_once(tmp_path):
-    from arcloop.commands.fit import MAX_PAIRS
-
-    csv = tmp_path / "big.csv"
-    csv.write_text("torch_speed_mm_s,bead_height_mm\n" + "5.0,1.8\n" * (MAX_PAIRS + 1))
-    r = _arcloop("fit", str(csv), "--json")
-    assert r.returncode == 2
-    assert _one_line(r) == (f"arcloop fit: error: {csv}: {MAX_PAIRS + 1} data lines, more than the limit of "
-                            f"{MAX_PAIRS} calibration pairs (the robust fit's work grows as the square of the pairs)")

@@ -46,10 +46,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", metavar="PNG", help="plot the pairs, the fit and the rejected rows (log-log) to PNG")
 
 
-#: Most calibration pairs ``arcloop fit`` takes (a real calibration has tens to hundreds).
-MAX_PAIRS = 10_000
-
-
 def read_pairs(path: Path, speed_col: str | None, height_col: str | None) -> Pairs:
     from arcloop.config.schema import ConfigError
 
@@ -57,12 +53,6 @@ def read_pairs(path: Path, speed_col: str | None, height_col: str | None) -> Pai
         text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
-    # The robust fit (Siegel's repeated median) is O(n^2): 10,000 pairs take about a second, 64,000 over a
-    # minute. A calibration is tens to hundreds of beads, so a bigger file is refused before it is parsed.
-    n_lines = text.count("\n") + (0 if text.endswith("\n") else 1)
-    if n_lines - 1 > MAX_PAIRS:
-        raise ConfigError(f"{path}: {n_lines - 1} data lines, more than the limit of {MAX_PAIRS} calibration pairs "
-                          f"(the robust fit's work grows as the square of the pairs)")
     rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
     if not rows:
         raise ConfigError(f"{path}: empty file, expected a header and speed,height rows")
