@@ -29,7 +29,7 @@ from arcloop.loop.layers import PlanJobWriter, PlanLayers
 from arcloop.loop.report import write_report
 from arcloop.loop.sequencer import LayerOutcome, Paused, Sequencer
 from arcloop.loop.settings import LoopSettings
-from arcloop.loop.store import BuildStore, StoreError
+from arcloop.loop.store import BuildStore
 from arcloop.plan.plan import Plan
 from arcloop.util.console import LayerProgress
 from arcloop.util.paths import CONFIG_DIR, repo_path
@@ -87,12 +87,7 @@ class Build:
     def prepare(self) -> Prepared:
         """A new build plans the part and creates the store; a resumed one reads both back."""
         o = self.opts
-        if o.out.exists() and not o.out.is_dir():
-            raise StoreError(f"{o.out}: --out is a file, expected a build folder")
-        try:
-            o.out.mkdir(parents=True, exist_ok=True)
-        except OSError as e:
-            raise StoreError(f"{o.out}: cannot make the build folder ({e.strerror or e})") from None
+        o.out.mkdir(parents=True, exist_ok=True)
         store_path, plan_path = o.out / "build.sqlite", o.out / "plan.npz"
         if self.resume:
             store = BuildStore.open(store_path)

@@ -57,11 +57,6 @@ class StoreError(RuntimeError):
     pass
 
 
-def _why(e: BaseException) -> str:
-    """An OS or SQLite error as a few words (``strerror`` for an OSError)."""
-    return getattr(e, "strerror", None) or str(e) or type(e).__name__
-
-
 def _arr(text: str | None) -> np.ndarray | None:
     if text is None:
         return None
@@ -110,11 +105,8 @@ class BuildStore:
         p = Path(path)
         if p.exists():
             raise StoreError(f"{p}: a build store exists already (use --resume to continue it)")
-        try:
-            p.parent.mkdir(parents=True, exist_ok=True)
-            return cls(p, cls._connect(p))._initialise(meta)
-        except (OSError, sqlite3.Error) as e:   # a read-only folder, a full disk: one line, not a traceback
-            raise StoreError(f"{p}: cannot create the build store ({_why(e)})") from None
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return cls(p, cls._connect(p))._initialise(meta)
 
     @classmethod
     def in_memory(cls, meta: dict[str, Any]) -> "BuildStore":
@@ -133,15 +125,11 @@ class BuildStore:
         p = Path(path)
         if not p.is_file():
             raise StoreError(f"{p}: no build store here")
-        try:
-            store = cls(p, cls._connect(p))
-        except sqlite3.Error as e:   # corrupt, or not SQLite at all
-            raise StoreError(f"{p}: not an arcloop build store ({_why(e)})") from None
+        store = cls(p, cls._connect(p))
         try:
             store.meta("schema_version")
         except (sqlite3.DatabaseError, KeyError) as e:
-            store.close()
-            raise StoreError(f"{p}: not an arcloop build store ({_why(e)})") from None
+            raise StoreError(f"{p}: not an arcloop build store ({e})") from None
         return store
 
     def close(self) -> None:
