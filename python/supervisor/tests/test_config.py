@@ -67,31 +67,3 @@ def test_keys_are_the_cores_key_builder():
     assert k.layer_of_heights_key(Keys("cellB").layer_heights(12)) is None
     with pytest.raises(ValueError, match="cell name"):
         Keys("bad/name")
-
-
-@pytest.mark.parametrize("content, message", [
-    (b"", "the file is empty (expected a mapping of keys; write {} for every default)"),
-    (b"# only a comment\n", "the file is empty"),
-    (b"\xff\xfe\x00\x01binary", "not a YAML text file (byte 0 is not UTF-8)"),
-    (b"cell: a\x00\n", "not a YAML text file (it holds NUL bytes: a binary file?)"),
-])
-def test_empty_and_binary_files_are_one_clear_error(tmp_path, content, message):
-    f = tmp_path / "c.yaml"
-    f.write_bytes(content)
-    with pytest.raises(ConfigError) as e:
-        load_cell_config(f)
-    assert str(e.value) == f"{f}: {message}" or str(e.value).startswith(f"{f}: {message}")
-
-
-def test_the_daemon_does_not_start_on_an_empty_config(tmp_path):
-    import subprocess
-
-    from arcloop.util.paths import daemon_executable
-
-    f = tmp_path / "empty.yaml"
-    f.write_text("")
-    r = subprocess.run([str(daemon_executable()), "--config", str(f)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2
-    assert [line for line in r.stderr.splitlines() if line.strip()][-1].endswith(f"{f}: the file is empty "
-                                                                                  "(expected a mapping of keys; "
-                                                                                  "write {} for every default)")

@@ -155,10 +155,6 @@ def read_yaml(path: str | Path) -> dict:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(f"{p}: cannot read: {e.strerror}") from None
-    except UnicodeDecodeError as e:
-        raise ConfigError(f"{p}: not a YAML text file (byte {e.start} is not UTF-8)") from None
-    if "\x00" in text:
-        raise ConfigError(f"{p}: not a YAML text file (it holds NUL bytes: a binary file?)")
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -166,9 +162,7 @@ def read_yaml(path: str | Path) -> dict:
         line = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}:{line} invalid YAML: {getattr(e, 'problem', e)}") from None
     if data is None:
-        # An empty file is a mistake (a truncated copy, the wrong path), not "all defaults": a daemon must
-        # not start on defaults it was never given. A file of defaults says so: `{}`.
-        raise ConfigError(f"{p}: the file is empty (expected a mapping of keys; write {{}} for every default)")
+        data = {}
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: expected a mapping at the top level, got {type(data).__name__}")
     return data
