@@ -224,7 +224,8 @@ def test_standoff_pauses_or_is_recorded(tmp_path, pause):
                                  stop=lambda: {"commands": [], "confirmed": True},
                                  run_job=lambda name, end, timeout_s, health=None: JobVerdict(name, True))
     daemon = SimpleNamespace(alive=lambda: True, begin_layer=lambda msg: None,
-                             heights=lambda i, timeout: {"height_mm": (h_d[i] - 2.0).tolist(), "count": [5] * n})
+                             heights=lambda i, timeout: {"layer": i, "job": f"P_L{i:03d}",
+                                                          "height_mm": (h_d[i] - 2.0).tolist(), "count": [5] * n})
     flagged = {1, 2}
     twin = SimpleNamespace(part_state=lambda: b"", standoff=lambda i: (26.0, 25.0) if i in flagged else None)
     job = "/JOB\r\n//NAME P\r\n//POS\r\n///NPOS 0,0,0,0,0,0\r\n//INST\r\n///ATTR SC,RW\r\n///GROUP1 RB1\r\nNOP\r\nEND\r\n"

@@ -80,6 +80,7 @@ class InProcessCell:
         self.measured_mm: dict[int, np.ndarray] = {}
         self._jobs: dict[str, InProcessJob] = {}
         self._layer: int | None = None
+        self._armed_job: dict[int, str] = {}
 
     # ---- job writer ---------------------------------------------------------------------
     def write_job(self, i: int, pl: dict, v: np.ndarray) -> InProcessJob:
@@ -120,6 +121,7 @@ class InProcessCell:
 
     def begin_layer(self, layer: dict[str, Any]) -> dict[str, Any]:
         self._layer = int(layer["layer"])
+        self._armed_job[self._layer] = str(layer["job"])   # the real daemon's heights name the armed job
         return {"armed": self._layer}
 
     def speed_plan(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -135,7 +137,8 @@ class InProcessCell:
         h = self.measured_mm.get(layer)
         if h is None:
             return None
-        return {"layer": layer, "height_mm": h.tolist(), "count": [1] * h.size, "spread_mm": [0.0] * h.size}
+        return {"layer": layer, "job": self._armed_job.get(layer), "height_mm": h.tolist(), "count": [1] * h.size,
+                "spread_mm": [0.0] * h.size}
 
     # ---- twin ---------------------------------------------------------------------------
     def part_state(self) -> bytes | None:
