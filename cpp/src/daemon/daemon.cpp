@@ -7,6 +7,7 @@
 
 #include "arcloop/camera/frame_message.h"
 #include "arcloop/daemon/genicam_source.h"
+#include "arcloop/daemon/message_limits.h"
 #include "arcloop/daemon/steady_clock.h"
 #include "arcloop/util/log.h"
 #include "arcloop/util/throw.h"
@@ -25,6 +26,8 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     return QueryAnswer{Status().dump()};
   }));
   declarations_.push_back(bus_.DeclareQueryable(keys_.DaemonLayer(), [this](const Query& q) {
+    layer_queries_.fetch_add(1, std::memory_order_relaxed);
+    CheckQueryBytes(q.payload, "layer");
     nlohmann::json spec;
     try {
       spec = nlohmann::json::parse(q.payload);
@@ -34,6 +37,8 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     return QueryAnswer{monitor_->BeginLayer(spec).dump()};
   }));
   declarations_.push_back(bus_.DeclareQueryable(keys_.SpeedPlan(), [this](const Query& q) {
+    speed_queries_.fetch_add(1, std::memory_order_relaxed);
+    CheckQueryBytes(q.payload, "speed request");
     nlohmann::json request;
     try {
       request = nlohmann::json::parse(q.payload);
@@ -54,7 +59,7 @@ void Daemon::StartStateSource() {
   if (protocol != "hses") {
     state_receiver_ = std::make_unique<StateReceiver>(
         controller.at("state_host").get<std::string>(), controller.at("state_port").get<int>(),
-        [this](double t, const Dx200State& s) { OnState(t, s); });
+        [this](double t, const Dx200State& s) { OnState(t, s); }, controller.at("host").get<std::string>());
     Log(LogLevel::kInfo, "reading the DX200 state stream on udp ", controller.at("state_host").get<std::string>(),
         ":", state_receiver_->port());
     return;
@@ -125,9 +130,13 @@ nlohmann::json Daemon::Status() const {
           {"state_port", state_port()},
           {"state_packets", state_receiver_ ? state_receiver_->packets() : 0},
           {"state_bad_packets", state_receiver_ ? state_receiver_->bad_packets() : 0},
+          {"state_foreign_packets", state_receiver_ ? state_receiver_->foreign_packets() : 0},
           {"hses", hses_poller_ ? hses_poller_->StatusJson() : nlohmann::json()},
           {"speed_plans", speed_service_.solved()},
+          {"speed_queries", speed_queries_.load()},
+          {"layer_queries", layer_queries_.load()},
           {"bad_frames", bad_frames_.load()},
+          {"frames_out_of_order", frames_out_of_order_.load()},
           {"camera_source", camera_source_ ? nlohmann::json{{"frames", camera_source_->frames()},
                                                             {"errors", camera_source_->errors()},
                                                             {"gaps", camera_source_->gaps()}}
@@ -175,13 +184,25 @@ void Daemon::StartMeasurement() {
   options.aggregation.min_count = 3;
   monitor_ = std::make_unique<LayerMonitor>(bus_, keys_, cell, camera, options);
   if (kind == "twin") {
-    frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this](const Sample& s) {
+    const int width = cam.at("width").get<int>(), height = cam.at("height").get<int>();
+    // One subscriber callback at a time (the bus's receive thread): the last index and time need no lock.
+    frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this, width, height](const Sample& s) {
       FrameHeader h;
       cv::Mat pixels;
-      if (DecodeFrameMessage(s.payload, &h, &pixels) != FrameDecodeStatus::kOk) {
-        bad_frames_.fetch_add(1);
+      if (DecodeFrameMessage(s.payload, &h, &pixels) != FrameDecodeStatus::kOk || h.width != width ||
+          h.height != height) {  // not a frame of this cell's camera
+        bad_frames_.fetch_add(1, std::memory_order_relaxed);
         return;
       }
+      // A camera counts every frame and its clock does not run back: an index that does not grow, or a
+      // time before the last frame's, is a replayed or stale frame, never measured.
+      if (last_frame_index_ >= 0 && (static_cast<std::int64_t>(h.frame_index) <= last_frame_index_ ||
+                                     h.timestamp_ns < last_frame_ns_)) {
+        frames_out_of_order_.fetch_add(1, std::memory_order_relaxed);
+        return;
+      }
+      last_frame_index_ = static_cast<std::int64_t>(h.frame_index);
+      last_frame_ns_ = h.timestamp_ns;
       monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index));
     });
   } else if (kind == "files") {

@@ -105,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_cell(args: argparse.Namespace) -> int:
+    import dataclasses
     import json
     import os
     import signal
@@ -113,7 +114,7 @@ def _run_cell(args: argparse.Namespace) -> int:
     import time
 
     from arcloop.bus.session import open_session
-    from arcloop.config.cell import ZenohConfig, load_cell_config
+    from arcloop.config.cell import load_cell_config
     from arcloop.util.paths import CONFIG_DIR
     from arcloop.plan.planner import Plan
     from arcloop.twin.cell import TwinCell, TwinSettings
@@ -124,8 +125,10 @@ def _run_cell(args: argparse.Namespace) -> int:
     plan = Plan.load(args.plan)
     params = load_plant_params(args.plant or CONFIG_DIR / "twin" / "plant.yaml")
     state_to = parse_host_port(args.state_to) if args.state_to else None
-    zcfg = ZenohConfig(mode="client", connect=args.connect, multicast_scouting=False) if args.connect else cfg.zenoh
-    session = open_session(zcfg)
+    # --connect: a client of the daemon's endpoint, with the keys of the cell YAML (mutual TLS on a tls/ cell).
+    zcfg = dataclasses.replace(cfg.zenoh, mode="client", connect=args.connect, listen=[],
+                               multicast_scouting=False) if args.connect else cfg.zenoh
+    session = open_session(zcfg, identity="twin", cell=cfg.cell)
     # A flag, not a threading.Event: the handler runs on the main thread, and Event.set() there can
     # deadlock on the lock of the Event.wait() it interrupted (a twin that outlived its killed build).
     stop: list[int] = []

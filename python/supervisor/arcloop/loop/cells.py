@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import secrets
 import subprocess
 import sys
 import time
@@ -21,6 +22,7 @@ from typing import Any, Callable, Protocol
 import yaml
 
 from arcloop.bus.keys import Keys
+from arcloop.bus.certs import make_cell_keys
 from arcloop.bus.session import open_session
 from arcloop.config import schema
 from arcloop.config.cell import CellConfig, load_cell_config
@@ -204,7 +206,7 @@ class RealCell:
         from arcloop.dx200.client import Dx200Client
 
         cfg = load_cell_config(cell_yaml)
-        session = open_session(cfg)
+        session = open_session(cfg, identity="supervisor")
         if cfg.controller.protocol == "hses":
             from arcloop.dx200.hses_client import HsesClient
 
@@ -260,9 +262,18 @@ class LoopbackTwin:
         data = schema.to_dict(base)
         # The daemon is the cell's Zenoh router: the supervisor and the twin are its clients, so
         # everything routes through it (and any other client on the machine can join the cell).
-        data["zenoh"] = {"mode": "router", "listen": [f"tcp/127.0.0.1:{port}"], "connect": [],
-                         "multicast_scouting": False, "retry_max_ms": 1000}
-        data["controller"].update({"kind": "twin", "host": "127.0.0.1", "state_host": "127.0.0.1", "state_port": udp})
+        # Mutual TLS with keys made for this build (run/keys): only this build's processes hold a
+        # certificate of its CA, and the daemon's access control gives each its part (docs/reliability.md).
+        keys = make_cell_keys(run / "keys", cell=base.cell)
+        tls = {"ca_certificate": str(keys.ca), "certificate": str(keys.folder / "{identity}.pem"),
+               "private_key": str(keys.folder / "{identity}.key")}
+        endpoint = f"tls/127.0.0.1:{port}"
+        data["zenoh"] = {"mode": "router", "listen": [endpoint], "connect": [],
+                         "multicast_scouting": False, "retry_max_ms": 1000, "tls": tls}
+        # The twin's controller is not anonymous: a login made for this build (only its config files,
+        # 0600, hold it), on 127.0.0.1 only.
+        data["controller"].update({"kind": "twin", "host": "127.0.0.1", "state_host": "127.0.0.1", "state_port": udp,
+                                   "ftp_user": "arcloop", "ftp_password": secrets.token_urlsafe(18)})
         hses = base.controller.protocol == "hses"
         if hses:   # the daemon polls the twin's HSES server: its ports are chosen here, before both start
             data["controller"].update({"hses_port": free_udp_port(), "hses_file_port": free_udp_port()})
@@ -288,16 +299,16 @@ class LoopbackTwin:
         data["urdf"] = str(repo_path(base.urdf))
         run.mkdir(parents=True, exist_ok=True)
         daemon_cfg = run / "daemon_cell.yaml"
-        atomic_write_bytes(daemon_cfg, yaml.safe_dump(data, sort_keys=False).encode())
-        client = dict(data, zenoh={"mode": "peer", "connect": [f"tcp/127.0.0.1:{port}"], "listen": [],
-                                   "multicast_scouting": False, "retry_max_ms": 1000})
+        atomic_write_bytes(daemon_cfg, yaml.safe_dump(data, sort_keys=False).encode(), mode=0o600)
+        client = dict(data, zenoh={"mode": "peer", "connect": [endpoint], "listen": [],
+                                   "multicast_scouting": False, "retry_max_ms": 1000, "tls": tls})
         # The stream watch counts wall time; the twin's controller runs up to time_scale x faster, so its
         # timeout shrinks with it (at least 0.5 s of wall time: host jitter must not read as a lost stream).
         safety = dict(client.get("safety", {}))
         safety["stream_timeout_s"] = max(0.5, float(base.safety.stream_timeout_s) / max(1.0, opts.time_scale))
         client["safety"] = safety
         self.config = schema.from_mapping(CellConfig, client, "<twin cell>")
-        self.session = open_session(self.config)
+        self.session = open_session(self.config, identity="supervisor")
         genicam = self._genicam = base.camera.source.kind == "genicam"
         if genicam:   # one twin GigE Vision camera per address (GVCP's port is fixed): taken for the build
             from arcloop.twin.gv_feed import GvcpLock
@@ -312,7 +323,7 @@ class LoopbackTwin:
         else:   # the daemon waits for the twin's camera: the twin starts once the daemon's router listens
             self._wait_listening(port, 20.0)
         cmd = [sys.executable, "-m", "arcloop", "twin", "--log-level", "warning", "--config", str(daemon_cfg), "run",
-               "--plan", str(plan_path), "--connect", f"tcp/127.0.0.1:{port}", "--state-to", f"127.0.0.1:{udp}",
+               "--plan", str(plan_path), "--connect", endpoint, "--state-to", f"127.0.0.1:{udp}",
                "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed),
                "--renderer", opts.renderer]
         # Each fault fires once per build folder: the twin records what fired, a resumed twin skips it.
@@ -343,7 +354,8 @@ class LoopbackTwin:
             self.client = HsesClient("127.0.0.1", ready["hses_port"], ready["hses_file_port"], timeout_s=2.0)
         else:
             self.client = Dx200Client(host="127.0.0.1", command_port=ready["command_port"],
-                                      ftp_port=ready["ftp_port"], timeout_s=10.0)
+                                      ftp_port=ready["ftp_port"], ftp_user=self.config.controller.ftp_user,
+                                      ftp_password=self.config.controller.ftp_password, timeout_s=10.0)
         self.client.connect()
         self.controller = ControllerLink(self.client, self.config.safety.poll_s)
         self.twin = TwinLink(self.session, Keys(self.config.cell))
