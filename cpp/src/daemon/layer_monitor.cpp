@@ -127,8 +127,11 @@ void LayerMonitor::OnState(double t_host_s, const Dx200State& s) {
   const bool running = s.running();
   const int armed = armed_layer_.load(std::memory_order_acquire);
   if (armed >= 0) {
-    if (running) saw_running_.store(true, std::memory_order_release);
-    else if (prev_running_ && saw_running_.load(std::memory_order_acquire)) {
+    if (running) {
+      if (s.job_line >= armed_first_line_.load(std::memory_order_relaxed) &&
+          s.job_line <= armed_last_line_.load(std::memory_order_relaxed))
+        saw_running_.store(true, std::memory_order_release);
+    } else if (prev_running_ && saw_running_.load(std::memory_order_acquire)) {
       ended_at_.store(t, std::memory_order_relaxed);
       ended_layer_.store(armed, std::memory_order_release);
       armed_layer_.store(-1, std::memory_order_release);
@@ -176,6 +179,10 @@ nlohmann::json LayerMonitor::BeginLayer(const nlohmann::json& spec) {
   delete pending_.exchange(layer.release(), std::memory_order_acq_rel);
   saw_running_.store(false, std::memory_order_release);
   ended_layer_.store(-1, std::memory_order_release);
+  armed_first_line_.store(*std::min_element(line_of_segment.begin(), line_of_segment.end()),
+                          std::memory_order_relaxed);
+  armed_last_line_.store(*std::max_element(line_of_segment.begin(), line_of_segment.end()),
+                         std::memory_order_relaxed);
   armed_layer_.store(spec.at("layer").get<int>(), std::memory_order_release);
   queue_.Notify();
   return {{"armed", spec.at("layer")}, {"segments", lines.size()}};

@@ -273,6 +273,25 @@ TEST_F(LayerMonitorTest, JobEndPublishesPerSegmentHeights) {
   monitor->Stop();
 }
 
+// The camera robot's job ran just before; its last RUNNING packets (lines 1-3) are still in flight when the
+// weld job's layer is armed. They must neither start nor end the layer: it ends when the weld job does.
+TEST_F(LayerMonitorTest, TheJobBeforesLastRunningPacketsNeitherStartNorEndTheLayer) {
+  auto monitor = MakeMonitor();
+  ArmLayer(*monitor, LayerPayload(kLayer, {10, 11, 12}));
+  const double cam_end = RunJob(*monitor, {{1, 0.05}, {3, 0.05}}, 0.5);  // the camera job's tail
+  EndJob(*monitor, cam_end, 0.02);
+  EXPECT_EQ(Stat(*monitor, "layers_finished"), 0);
+  EXPECT_FALSE(bus_.WaitFor(keys_.LayerHeights(kLayer), 0.3).has_value()) << "published by the camera job's end";
+  const double end = RunJob(*monitor, {{2, 0.2}, {10, 0.3}, {11, 0.3}, {12, 0.3}, {13, 0.1}});
+  ASSERT_EQ(PushFrames(*monitor, 1.0, end), 36);
+  EndJob(*monitor, end);
+  const nlohmann::json h = PublishedHeights(kLayer);
+  ASSERT_FALSE(h.empty());
+  EXPECT_EQ(h.at("missing_segments"), 0);
+  EXPECT_EQ(h.at("observations"), 27);
+  monitor->Stop();
+}
+
 TEST_F(LayerMonitorTest, SegmentsFollowTheJobLinesThatDriveThem) {
   auto monitor = MakeMonitor();
   // Segment 0 is driven by line 12, segment 1 by line 10, segment 2 by line 11, segment 3 by a line

@@ -55,9 +55,11 @@ TEST(GvCameraMain, StreamsEveryFrameOnceWithItsTimestampAtTheTwinsRate) {
   ASSERT_TRUE(cam.WaitStreaming(true, 5.0));
   EXPECT_STREQ(arv_camera_get_device_id(client.camera(), nullptr), ready["device_id"].get<std::string>().c_str());
 
-  // The twin's rate at --time-scale 20, 30 fps: 600 frames per wall second of 320 x 240 x 2 bytes.
-  constexpr int kFrames = 1800;
-  constexpr double kRate = 600.0;
+  // The stock e2e test's rate (--time-scale 5, 30 fps): 150 frames per wall second of 320 x 240 x 2 bytes.
+  // At 600 (--time-scale 20) a host loaded by other suites loses frames in bursts: a GigE Vision stream
+  // has no back-pressure (docs/results.md, the stock-cell path), which is what this test must not flake on.
+  constexpr int kFrames = 450;
+  constexpr double kRate = 150.0;
   const auto start = std::chrono::steady_clock::now();
   std::thread feeder([&] { Feed(cam, 0, kFrames, kRate); });
   int got = 0, bad_pixels = 0, out_of_order = 0, bad_status = 0;

@@ -141,6 +141,10 @@ class LayerMonitor {
 
   // Job-end detection (state thread), consumed by the frame thread.
   std::atomic<int> armed_layer_{-1};
+  // The armed job's segment lines: only a running state on one of them starts the layer, so the last
+  // RUNNING packets of the job before it (the camera robot's, still in flight when the layer is armed)
+  // cannot start and at once end it with no frames.
+  std::atomic<int> armed_first_line_{0}, armed_last_line_{0};
   std::atomic<bool> saw_running_{false};
   std::atomic<int> ended_layer_{-1};
   std::atomic<double> ended_at_{0.0};
