@@ -4,7 +4,7 @@ set -uo pipefail
 cd "$(dirname "$0")/.."
 ctest --test-dir build --output-on-failure -j2 --timeout 300
 c=$?
-.venv/bin/python -m pytest python/supervisor/tests -q -p no:cacheprovider
+.venv/bin/python -m pytest python/supervisor/tests -q -p no:cacheprovider -m "not long"
 p=$?
 echo "ctest exit $c, pytest exit $p"
 [ $c -eq 0 ] && [ $p -eq 0 ]

@@ -133,6 +133,7 @@ def test_closed_loop_build_against_the_twin(tmp_path):
         assert (out / png).stat().st_size > 5000
 
 
+@pytest.mark.long   # in `make faults`, beside tools/kill_trials.py's 20 kills of each process
 def test_killed_supervisor_resumes_and_every_layer_is_built_once(tmp_path):
     out = tmp_path / "build"
     db = out / "build.sqlite"

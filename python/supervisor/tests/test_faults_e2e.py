@@ -51,7 +51,12 @@ def _q(db: Path, sql: str, *args) -> list[tuple]:
         return c.execute(sql, args).fetchall()
 
 
-@pytest.mark.parametrize("kind", list(CASES))
+#: in `make test`: one fault of each path (a job verdict, the stream watch, the upload); the other three
+#: kinds take the same paths and run in `make faults` (marker long)
+QUICK = ("alarm", "camera-loss", "ftp-refuse")
+
+
+@pytest.mark.parametrize("kind", [k if k in QUICK else pytest.param(k, marks=pytest.mark.long) for k in CASES])
 def test_a_twin_fault_pauses_stops_the_robot_and_resumes_cleanly(tmp_path, kind):
     import re
 
