@@ -126,7 +126,7 @@ def test_a_controller_that_is_not_a_dx200_is_a_recorded_pause_without_its_bytes(
         data["controller"].update({"kind": "dx200", "command_port": httpd.server_port,
                                    "ftp_port": httpd.server_port, "timeout_s": 1.0})
         data["zenoh"] = {"mode": "peer", "listen": [], "connect": [f"tcp/127.0.0.1:{free_tcp_port()}"],
-                         "multicast_scouting": False}
+                         "multicast_scouting": False, "allow_plain": True}   # no daemon: the controller fails first
         data["urdf"] = str(REPO / "urdf" / "cell.urdf")
         cell = tmp_path / "cell.yaml"
         cell.write_text(yaml.safe_dump(data))

@@ -20,6 +20,7 @@ def _mount(path: Path, size: str, remount: bool = False) -> bool:
     return subprocess.run(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(path)], capture_output=True).returncode == 0
 
 
+@pytest.mark.long   # ~40 s: in `make faults`
 def test_a_full_disk_pauses_the_build_and_it_resumes_once_there_is_space(tmp_path):
     mnt = tmp_path / "disk"
     mnt.mkdir()

@@ -64,6 +64,9 @@ def run(args: argparse.Namespace) -> int:
         if not args.exit_at_end:
             while not done.wait(0.5):
                 pass
+        else:
+            # the server sends from its own queues: stopping it at once would drop what a client has not got yet
+            done.wait(1.0)
         return 0
     except KeyboardInterrupt:
         return 0
