@@ -134,10 +134,6 @@ class BuildStore:
                 db.execute("INSERT INTO meta VALUES (?, ?)", (k, json.dumps(v)))
         return self
 
-    @staticmethod
-    def _connect_readonly(path: Path) -> sqlite3.Connection:
-        return connect_readonly(path)
-
     @classmethod
     def open(cls, path: str | Path, readonly: bool = False) -> "BuildStore":
         """The store at ``path``; ``readonly``: a connection that cannot write (reports, exports)."""
@@ -145,7 +141,7 @@ class BuildStore:
         if not p.is_file():
             raise StoreError(f"{p}: no build store here")
         try:
-            store = cls(p, cls._connect_readonly(p) if readonly else cls._connect(p))
+            store = cls(p, connect_readonly(p) if readonly else cls._connect(p))
         except sqlite3.DatabaseError as e:   # not SQLite at all, or a read-only folder for the WAL
             raise StoreError(f"{p}: cannot open the build store (SQLite: {e})") from None
         try:
