@@ -34,6 +34,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--twin-renderer", choices=("auto", "core", "python"), default="auto",
                    help="twin: what draws the camera's frames (auto: the C++ core when built; python: the NumPy "
                         "reference, for comparison)")
+    p.add_argument("--twin-frame-drop", type=float, default=None, metavar="F",
+                   help="twin: the fraction of camera frames not delivered (default: drawn per build, 0.5-2 %%)")
+    p.add_argument("--twin-camera-offset", type=float, default=None, metavar="S",
+                   help="twin: the camera's stamp minus the controller's time, s (default: drawn per build, "
+                        "about 0.057 s; the daemon does not know it)")
+    p.add_argument("--twin-camera-errors", choices=("drawn", "none"), default="drawn",
+                   help="twin: drawn (the twin's true camera chain differs from the cell YAML's by realistic "
+                        "calibration errors, with IR scene effects) or none (the ideal camera); docs/twin.md")
     p.add_argument("--twin-fault", action="append", default=[], metavar="KIND@LAYER",
                    help="twin: make the twin's controller or cell fail once, mid-layer, in this build folder "
                         "(repeatable; kinds: alarm, pendant-hold, estop, state-loss, camera-loss, ftp-refuse)")
@@ -126,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         twin = TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
                            config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults,
-                           renderer=args.twin_renderer)
+                           renderer=args.twin_renderer, frame_drop_fraction=args.twin_frame_drop,
+                           camera_time_offset_s=args.twin_camera_offset, camera_errors=args.twin_camera_errors)
         problems = twin.problems() if args.cell == "twin" else _cell_problems(args.cell)
         if problems:   # checked before planning or starting anything
             for problem in problems:

@@ -44,6 +44,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--fault", action="append", default=[], type=_fault_arg, metavar="KIND@LAYER",
                    help="fail once mid-layer in that layer's weld job (repeatable); KIND: alarm, pendant-hold, "
                         "estop, state-loss, camera-loss, ftp-refuse")
+    r.add_argument("--camera-truth", default=None, metavar="PATH",
+                   help="the twin's true camera chain (JSON): read when the file exists, else drawn and written "
+                        "there (default: drawn, not written)")
+    r.add_argument("--camera-errors", choices=("drawn", "none"), default="drawn",
+                   help="drawn: realistic calibration errors and IR scene effects; none: the ideal camera")
+    r.add_argument("--frame-drop", type=float, default=None, metavar="F",
+                   help="fraction of frames not delivered (default: drawn)")
+    r.add_argument("--camera-offset", type=float, default=None, metavar="S",
+                   help="the camera's stamp minus the controller's time, s (default: drawn)")
     r.add_argument("--fault-record", default=None, metavar="PATH",
                    help="JSON list the fired faults are appended to; faults already in it are not armed again")
     _hses_arguments(r)
@@ -122,6 +131,29 @@ def _run_cell(args: argparse.Namespace) -> int:
     from arcloop.twin.plant import load_plant_params
 
     cfg = load_cell_config(args.config)
+    from arcloop.loop.cells import TwinOptions
+    from arcloop.twin.camera_truth import CameraTruth, draw_camera_truth
+
+    opts = TwinOptions(seed=args.seed, frame_drop_fraction=args.frame_drop, camera_time_offset_s=args.camera_offset,
+                       camera_errors=args.camera_errors)
+    problems = [p.replace("--twin-frame-drop", "--frame-drop").replace("--twin-camera-offset", "--camera-offset")
+                .replace("--twin-camera-errors", "--camera-errors") for p in opts.problems()]
+    if problems:
+        for problem in problems:
+            print(f"arcloop twin run: error: {problem}", file=sys.stderr)
+        return 2
+    truth_path = Path(args.camera_truth) if args.camera_truth else None
+    try:
+        if truth_path is not None and truth_path.is_file():   # the build's camera (a resumed build: the same one)
+            truth = CameraTruth.read(truth_path)
+        else:
+            truth = draw_camera_truth(cfg.camera, args.seed, args.camera_errors, frame_drop_fraction=args.frame_drop,
+                                      camera_time_offset_s=args.camera_offset)
+            if truth_path is not None:
+                truth.write(truth_path)
+    except (ValueError, OSError) as e:
+        print(f"arcloop twin run: error: --camera-truth: {e}", file=sys.stderr)
+        return 2
     plan = Plan.load(args.plan)
     params = load_plant_params(args.plant or CONFIG_DIR / "twin" / "plant.yaml")
     state_to = parse_host_port(args.state_to) if args.state_to else None
@@ -136,7 +168,8 @@ def _run_cell(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
     try:
         twin = TwinCell(cfg, plan, params, session, state_to,
-                        TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed, renderer=args.renderer),
+                        TwinSettings(time_scale=args.time_scale, fps=args.fps, seed=args.seed, renderer=args.renderer,
+                                     camera_truth=truth),
                         state_file=Path(args.state) if args.state else None, faults=args.fault,
                         fault_record=Path(args.fault_record) if args.fault_record else None)
     except ValueError as e:   # a fault record that is not one

@@ -44,6 +44,16 @@ class TwinOptions:
     faults: list[str] = field(default_factory=list)   #: KIND@LAYER faults to inject (arcloop.twin.faults)
     config: str | None = None    #: the twin's cell YAML (default config/cell.yaml; config/cells/twin_stock.yaml: HSES + GenICam)
     renderer: str = "auto"       #: what draws the twin camera's frames: auto | core (C++) | python (NumPy reference)
+    #: the twin camera's frame-drop fraction (None: drawn per build; arcloop.twin.camera_truth)
+    frame_drop_fraction: float | None = None
+    #: the twin camera's stamp minus the controller's time of the same instant, s (None: drawn per build)
+    camera_time_offset_s: float | None = None
+    #: "drawn": the twin's true camera chain differs from the configured one (drawn from the calibration
+    #: spreads, seeded by ``seed``) and the IR scene has its effects; "none": the ideal camera
+    camera_errors: str = "drawn"
+    #: "configured": the daemon gets the cell YAML's camera (a real cell's case); "true": the twin's true
+    #: intrinsics, distortion and hand-eye (what a perfect calibration would give it)
+    daemon_camera: str = "configured"
 
     def problems(self) -> list[str]:
         """What is wrong with these options (each naming its command-line option), before anything starts."""
@@ -56,6 +66,18 @@ class TwinOptions:
             out.append(f"--fps: expected 1..1000 frames per controller second, got {self.fps}")
         if not 0 <= self.seed < 2**32:
             out.append(f"--seed: expected 0..{2**32 - 1}, got {self.seed}")
+        from arcloop.twin.camera_truth import CAMERA_ERRORS
+
+        f = self.frame_drop_fraction
+        if f is not None and not (isinstance(f, (int, float)) and math.isfinite(f) and 0.0 <= f <= 0.9):
+            out.append(f"--twin-frame-drop: expected a fraction of frames 0..0.9, got {f}")
+        o = self.camera_time_offset_s
+        if o is not None and not (isinstance(o, (int, float)) and math.isfinite(o) and abs(o) <= 1.0):
+            out.append(f"--twin-camera-offset: expected a camera-to-controller offset of -1..1 s, got {o}")
+        if self.camera_errors not in CAMERA_ERRORS:
+            out.append(f"--twin-camera-errors: expected one of {', '.join(CAMERA_ERRORS)}, got {self.camera_errors!r}")
+        if self.daemon_camera not in ("configured", "true"):
+            out.append(f"daemon_camera: expected 'configured' or 'true', got {self.daemon_camera!r}")
         if self.config is not None:
             if not repo_path(self.config).is_file():
                 out.append(f"--config: {self.config}: no such file")
@@ -298,6 +320,14 @@ class LoopbackTwin:
                                              "n_buffers": n_buffers, "packet_size": packet})
         data["urdf"] = str(repo_path(base.urdf))
         run.mkdir(parents=True, exist_ok=True)
+        # The twin's true camera chain: drawn once per build folder (a resumed build keeps its camera).
+        from arcloop.twin.camera_truth import TRUTH_FILE, truth_for_build
+
+        truth = truth_for_build(run, base.camera, opts.seed, opts.camera_errors,
+                                frame_drop_fraction=opts.frame_drop_fraction,
+                                camera_time_offset_s=opts.camera_time_offset_s)
+        if opts.daemon_camera == "true":
+            data["camera"] = truth.camera_section(data["camera"])
         daemon_cfg = run / "daemon_cell.yaml"
         atomic_write_bytes(daemon_cfg, yaml.safe_dump(data, sort_keys=False).encode(), mode=0o600)
         client = dict(data, zenoh={"mode": "peer", "connect": [endpoint], "listen": [],
@@ -325,7 +355,7 @@ class LoopbackTwin:
         cmd = [sys.executable, "-m", "arcloop", "twin", "--log-level", "warning", "--config", str(daemon_cfg), "run",
                "--plan", str(plan_path), "--connect", endpoint, "--state-to", f"127.0.0.1:{udp}",
                "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed),
-               "--renderer", opts.renderer]
+               "--renderer", opts.renderer, "--camera-truth", str(run / TRUTH_FILE)]
         # Each fault fires once per build folder: the twin records what fired, a resumed twin skips it.
         fired_file = run / "twin_faults_fired.json"
         for f in pending_faults(opts.faults, fired_file):

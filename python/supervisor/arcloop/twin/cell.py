@@ -54,6 +54,7 @@ from arcloop.inform import Job
 from arcloop.util.paths import repo_path
 from arcloop.twin.dx200.emulator import ArcEvent, Dx200Emulator, SegmentEvent
 from arcloop.twin.calibrate import INTERLAYER_S
+from arcloop.twin.camera_truth import CameraTruth, draw_camera_truth
 from arcloop.twin.faults import ALARM_TEXT, Fault, FaultPlan, FaultRecord
 from arcloop.twin.gv_feed import GvCameraFeed
 from arcloop.twin.plant import Plant, PlantParams, PlantSnapshot
@@ -219,6 +220,8 @@ class TwinSettings:
     seed: int = 0
     render_idle: bool = False       # render frames while no job runs (a real camera always streams)
     renderer: str = "auto"          # what draws the frames: auto | core (C++) | python (the NumPy reference)
+    #: the twin's true camera chain (arcloop.twin.camera_truth); None: drawn here from the seed
+    camera_truth: CameraTruth | None = None
 
 
 class TwinCell:
@@ -237,9 +240,15 @@ class TwinCell:
         self.session = session
         self.model = core.CellModel.from_urdf_file(str(repo_path(cfg.urdf)))
         cam = cfg.camera
-        self.camera = core.CameraModel(fx=cam.fx, fy=cam.fy, cx=cam.cx, cy=cam.cy, distortion=cam.distortion,
-                                       width=cam.width, height=cam.height, X_FC=np.array(cam.hand_eye_matrix()))
-        self.X_FC = np.array(cam.hand_eye_matrix())
+        # The camera as it really is (the frames are drawn through it); the daemon keeps the cell YAML's.
+        self.truth = settings.camera_truth or draw_camera_truth(cam, settings.seed)
+        tc = self.truth.true
+        self.camera = core.CameraModel(fx=tc.fx, fy=tc.fy, cx=tc.cx, cy=tc.cy, distortion=list(tc.distortion),
+                                       width=cam.width, height=cam.height, X_FC=tc.X_FC_array)
+        self.X_FC = tc.X_FC_array
+        self._X_FC_configured = np.array(cam.hand_eye_matrix())   # what the plan aimed the camera robot with
+        self._stamp_rng = np.random.default_rng([int(settings.seed), 0x57A])   # the stamps' jitter
+        self._stamp_offset_s = 0.0    # the last frame's stamp minus its controller instant
         self._core = core
         n = plan.n_segments
         pts = np.asarray(plan.path_xy, float)
@@ -277,8 +286,16 @@ class TwinCell:
         self.emu.refuse_upload = self._refuse_upload
         self._camera_lost = False                # the camera-loss fault fired: no more frames
         self._trigger: dict[str, int | None] = {}    # job -> line of its middle welding move
-        self.renderer = Renderer(RendererConfig(width=cam.width, height=cam.height, fps=settings.fps),
+        fx = self.truth.scene
+        ideal = self.truth.camera_errors == "none"
+        self.renderer = Renderer(RendererConfig(width=cam.width, height=cam.height, fps=settings.fps,
+                                                spatter_per_frame=fx.spatter_per_frame, peak_jitter=fx.flicker,
+                                                reflection_fraction=fx.reflection,
+                                                saturation_probability=fx.saturation_probability,
+                                                dropout_probability=fx.frame_drop,
+                                                arc_invisible_probability=0.0 if ideal else 0.01),
                                  projector=self._project, seed=settings.seed, backend=settings.renderer)
+        self._seams: tuple[int, int] | None = None   # the welded layer's first and last segment (travel order)
         self._lock = threading.Lock()
         self._layer: int | None = None           # layer being welded
         self._run: _LayerRun | None = None       # the layer job whose arc is or was last on
@@ -328,7 +345,7 @@ class TwinCell:
             X_WC = np.eye(4)
             X_WC[:3, :3] = np.c_[np.cross(y, view), y, view]
             X_WC[:3, 3] = centre - 500.0 * view
-            X_WF = X_WC @ np.linalg.inv(self.X_FC)
+            X_WF = X_WC @ np.linalg.inv(self._X_FC_configured)
             qc, info = core.inverse_kinematics(self.model, "ma1440", X_WF, seed, frame="flange")
             if info["status"] != "solved":
                 raise RuntimeError(f"twin: no camera-robot pose for layer {i}: {info['status']}")
@@ -345,13 +362,19 @@ class TwinCell:
         return out
 
     def _flame_point_W(self, X_WT: np.ndarray, X_WP: np.ndarray, height: float) -> np.ndarray:
-        """The point on the torch axis whose flattened height is `height` (Newton on the axis, the
-        derivative by central differences). The residual and both difference points go to the core's
-        flattening in one call: a third of the calls of evaluating them one by one (the camera's hot path)."""
+        """The point on the torch axis whose flattened height is `height`."""
+        s, _ = self._flame_axis(X_WT, X_WP, height)
+        return X_WT[:3, 3] + s * X_WT[:3, 2]
+
+    def _flame_axis(self, X_WT: np.ndarray, X_WP: np.ndarray, height: float) -> tuple[float, float]:
+        """(s, d): the distance along the torch axis (tool z, from the TCP) of the point whose flattened height
+        is `height`, and the height's derivative along the axis there (Newton on the axis, the derivative
+        by central differences). The residual and both difference points go to the core's flattening in
+        one call: a third of the calls of evaluating them one by one (the camera's hot path)."""
         p_T, z_T = X_WT[:3, 3], X_WT[:3, 2]
         R_PW, p_PW = rigid_inverse(X_WP)
         offsets = np.array([0.0, 1e-3, -1e-3])
-        s = 0.0
+        s, d = 0.0, -1.0
         for _ in range(8):
             pts_W = p_T[None, :] + (s + offsets)[:, None] * z_T[None, :]
             f = self.plan.flatten_height(pts_W @ R_PW.T + p_PW) - height   # the planner's convention
@@ -362,7 +385,7 @@ class TwinCell:
             if abs(d) < 1e-9:
                 break
             s -= r / d
-        return p_T + s * z_T
+        return s, d
 
     # ---- the plant, driven by the arc ------------------------------------------------------------
     def _on_arc(self, ev: ArcEvent) -> None:
@@ -435,7 +458,10 @@ class TwinCell:
         self.flags.pop(run.layer, None)
         if flagged:
             self.flags[run.layer] = float(np.max(np.concatenate(ctwd)))
-        self._render_heights = p.measure(direction=run.direction)
+        # The camera sees the part as it is: the plant's true surface (the measurement's errors come from
+        # the camera chain, arcloop.twin.camera_truth; Plant.measure is the in-process stand-in).
+        self._render_heights = p.segment_heights()
+        self._seams = (int(run.segment_of[0]), int(run.segment_of[-1]))
 
     def _arc_off(self, ev: ArcEvent) -> None:
         with self._lock:
@@ -556,6 +582,7 @@ class TwinCell:
             layer = self._layer if layer is None else layer
             heights = self._render_heights
             seg = self._line_to_segment.get((snap.job.upper(), line))
+            seams = self._seams
             # The part cools while the arc is off (between layers, during an interpass wait): the camera
             # sees that; the plant's state itself cools at the next ARCON.
             off_s = t - self._last_arc_off if (self._last_arc_off is not None and not arc) else 0.0
@@ -563,15 +590,29 @@ class TwinCell:
         X_WT = core.forward_kinematics(self.model, "ma2010", rq)
         X_WP = core.forward_kinematics(self.model, "d500b", sq) @ self.X_SP
         X_WC = core.forward_kinematics(self.model, "ma1440", cq, frame="flange") @ self.X_FC
+        R_CW, p_CW = rigid_inverse(X_WC)
+        p_C_mirror = None
         if arc and heights is not None and seg is not None:
-            p_W = self._flame_point_W(X_WT, X_WP, float(heights[seg]) + self.s.arc_offset_mm)
+            fx = self.truth.scene
+            # the arc's bright centre above the true surface; higher on the seams (arc start, crater fill)
+            above = self.s.arc_offset_mm
+            if seams is not None:
+                above += fx.seam_start_rise_mm if seg == seams[0] else fx.seam_stop_rise_mm if seg == seams[1] else 0.0
+            s, d = self._flame_axis(X_WT, X_WP, float(heights[seg]) + above)
+            p_W = X_WT[:3, 3] + s * X_WT[:3, 2]
+            if fx.reflection > 0 and abs(d) > 1e-9:   # the arc mirrored about the surface (the pool's reflection)
+                p_C_mirror = R_CW @ (p_W - (2.0 * above / d) * X_WT[:3, 2]) + p_CW
         else:
             p_W = X_WT[:3, 3]
             arc = arc and seg is not None
-        R_CW, p_CW = rigid_inverse(X_WC)
         p_C = R_CW @ p_W + p_CW
-        return Scene(t_ns=int(round(t * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
-                     job_line=int(line), layer=-1 if layer is None else int(layer))
+        # The camera's stamp: the controller instant plus the camera-to-controller offset and the stamp's jitter.
+        offset = self.truth.true.time_offset_s
+        if self.truth.scene.stamp_jitter_s > 0:
+            offset += self.truth.scene.stamp_jitter_s * float(self._stamp_rng.standard_normal())
+        self._stamp_offset_s = offset
+        return Scene(t_ns=int(round((t + offset) * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
+                     job_line=int(line), layer=-1 if layer is None else int(layer), p_C_mirror=p_C_mirror)
 
     def _gate(self, target: float) -> None:
         """The emulator's clock asks to advance to `target`: wait until every frame before it is taken."""
@@ -607,7 +648,10 @@ class TwinCell:
                             # instant (the gate), which is what the daemon's HSES poll reads at that time.
                             # Waits for room (the emulator stands still meanwhile, as for the Zenoh
                             # publication's BLOCK); counts what it could not send within 2 s.
-                            self.gv_camera.send(encode_frame(frame.pixels, time.monotonic_ns(), frame.index,
+                            # The chain's offset and jitter ride on it in host time (the controller runs
+                            # time_scale x faster than the host clock).
+                            host_ns = time.monotonic_ns() + int(self._stamp_offset_s * 1e9 / max(1.0, self.s.time_scale))
+                            self.gv_camera.send(encode_frame(frame.pixels, host_ns, frame.index,
                                                              frame.job_line, frame.layer, frame.flags), wait_s=2.0)
                         self._pub.put(msg)
                         self.frames_sent += 1
@@ -638,6 +682,7 @@ class TwinCell:
                     "faults_fired": [f.to_dict() for f in self.faults.fired],
                     "camera_lost": self._camera_lost,
                     "gv_camera": self.gv_camera.status() if self.gv_camera is not None else None,
+                    "camera_truth": self.truth.to_dict(),
                     "sim_time_s": self.emu.sim_time}
 
     def start(self) -> dict[str, Any]:

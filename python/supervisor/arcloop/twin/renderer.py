@@ -10,6 +10,10 @@ What is drawn (parameters in :class:`RendererConfig`):
 - the bead and part glow: the freshly deposited bead behind the arc (a trail of points in
   the camera frame) cooling with distance, and a part glow that scales with the part's hotness;
 - spatter: a few small hot droplets near the arc in some frames;
+- the weld pool's reflection of the arc (``reflection_fraction``): a dimmer blob at the arc point
+  mirrored about the surface (``Scene.p_C_mirror``), flickering with the arc and with the pool;
+- flicker (``peak_jitter``): the arc's frame-to-frame intensity; saturated frames
+  (``saturation_probability``): a flash whose core is clipped at the sensor's range, a wide plateau;
 - dropouts (frames the camera did not deliver: the index advances, nothing is published) and
   arc-off frames (arc commanded on but not visible: short-circuits; or the arc is off).
 
@@ -67,6 +71,9 @@ class RendererConfig:
     dropout_probability: float = 0.01     # a frame not delivered
     arc_invisible_probability: float = 0.01  # an arc-on frame without a visible arc
     saturation_counts: int = 65535
+    reflection_fraction: float = 0.0      # the pool's mirror image of the arc: its peak / the arc's (0: none)
+    saturation_probability: float = 0.0   # an arc-on frame whose core saturates the sensor (a bright flash)
+    saturation_gain: float = 3.0          # such a core's peak / the sensor's range (clipped: a wide plateau)
 
 
 def pinhole_projector(fx: float = A320_FX, fy: float = A320_FY, cx: float = A320_CX,
@@ -162,6 +169,7 @@ class Scene:
     hotness: float = 1.0
     job_line: int = -1
     layer: int = -1
+    p_C_mirror: np.ndarray | None = None                  # (3,) the arc mirrored about the surface (reflection)
 
 
 @dataclass
@@ -266,6 +274,15 @@ class Renderer:
         visible = scene.arc_on and rng.random() >= c.arc_invisible_probability and uv_ok
         if visible:
             peak = c.core_peak_counts * (1.0 + c.peak_jitter * rng.standard_normal())
+            # the new effects draw only when they are on: the default frames keep their random stream
+            if c.saturation_probability > 0 and rng.random() < c.saturation_probability:
+                peak = c.saturation_counts * c.saturation_gain
+            if c.reflection_fraction > 0 and scene.p_C_mirror is not None:
+                muv = self.project(np.asarray(scene.p_C_mirror, float).reshape(1, 3))[0]
+                if math.isfinite(muv[0]) and math.isfinite(muv[1]):
+                    # drawn first: under the arc where the two overlap; the pool's surface flickers too
+                    amp = min(peak, c.core_peak_counts) * c.reflection_fraction * rng.uniform(0.5, 1.5)
+                    blob(muv[0], muv[1], amp, c.core_sigma_u_px * 1.3, c.core_sigma_v_px * 0.8)
             blob(uv[0], uv[1], peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts, r0=c.halo_radius_px)
             arc_uv = uv.copy()
             for _ in range(rng.poisson(c.spatter_per_frame)):
