@@ -62,11 +62,17 @@ class CameraSpreads:
     tangential: float = 2e-4               #: p1, p2 error
     hand_eye_rotation_deg: float = 0.15    #: per axis (deg)
     hand_eye_translation_mm: float = 0.5   #: per axis (mm)
-    #: camera stamp minus controller time of the same instant: the exposure-to-stamp latency no one
-    #: compensated (mean) and its calibration spread (s). Gives the measurement lag (v x offset).
-    time_offset_mean_s: float = 0.057
-    time_offset_s: float = 0.010
-    stamp_jitter_s: float = 0.002          #: per-frame stamp jitter (std, s of controller time)
+    #: per layer, the camera robot's pose error its encoders do not see (repeatability, mount compliance):
+    #: rotation per axis (deg), translation per axis (mm)
+    camera_repeat_deg: float = 0.003
+    camera_repeat_mm: float = 0.02
+    #: camera stamp minus controller time of the same instant: the residual of the camera-to-controller
+    #: clock synchronisation (mean, spread; s). A frame paired with joints tau late reads the surface
+    #: v x tau away along the travel; the daemon refuses frames more than 20 ms newer than its newest
+    #: joint state, so a late camera clock of that size is a lost measurement, not a lag.
+    time_offset_mean_s: float = 0.0
+    time_offset_s: float = 0.005
+    stamp_jitter_s: float = 0.001          #: per-frame stamp jitter (std, s of controller time)
     frame_drop: tuple[float, float] = (0.005, 0.02)          #: per-build drop fraction, uniform range
     spatter_per_frame: tuple[float, float] = (0.5, 1.2)      #: mean droplets per arc-on frame, range
     reflection: tuple[float, float] = (0.10, 0.30)           #: the pool reflection's peak / the arc's, range
@@ -74,8 +80,13 @@ class CameraSpreads:
     saturation_probability: tuple[float, float] = (0.01, 0.04)  #: arc-on frames with a saturated core, range
     #: the arc's bright centre stands higher at the arc start (arc on a cold start) and at the stop (crater
     #: fill) over the layer's first / last segment: mean, std (mm). The real builds' seam biases.
-    seam_start_rise_mm: tuple[float, float] = (0.58, 0.10)
-    seam_stop_rise_mm: tuple[float, float] = (1.76, 0.20)
+    seam_start_rise_mm: tuple[float, float] = (0.49, 0.08)
+    seam_stop_rise_mm: tuple[float, float] = (1.50, 0.15)
+    #: the arc's wander: its bright centre moves along the torch axis (arc length, pool oscillation) as a
+    #: random process of this std (mm) and correlation time (s), plus a per-frame flutter (std, mm)
+    arc_wander_mm: tuple[float, float] = (0.17, 0.02)
+    arc_wander_corr_s: float = 0.28
+    arc_flutter_mm: tuple[float, float] = (0.17, 0.02)
 
 
 @dataclass
@@ -90,6 +101,11 @@ class SceneEffects:
     stamp_jitter_s: float = 0.0
     seam_start_rise_mm: float = 0.0
     seam_stop_rise_mm: float = 0.0
+    arc_wander_mm: float = 0.0
+    arc_wander_corr_s: float = 1.0
+    arc_flutter_mm: float = 0.0
+    camera_repeat_deg: float = 0.0
+    camera_repeat_mm: float = 0.0
 
 
 @dataclass
@@ -216,6 +232,7 @@ def draw_camera_truth(camera: Any, seed: int, camera_errors: str = "drawn", *,
     offset = sp.time_offset_mean_s + sp.time_offset_s * float(rng.standard_normal())
     u = rng.random(5)
     seam = rng.standard_normal(2)
+    arc = rng.standard_normal(2)
     lerp = lambda r, x: float(r[0] + (r[1] - r[0]) * x)  # noqa: E731
     if camera_errors == "drawn":
         k = np.asarray(cfg.distortion, float)
@@ -232,7 +249,11 @@ def draw_camera_truth(camera: Any, seed: int, camera_errors: str = "drawn", *,
                              flicker=lerp(sp.flicker, u[2]), saturation_probability=lerp(sp.saturation_probability, u[3]),
                              frame_drop=lerp(sp.frame_drop, u[4]), stamp_jitter_s=sp.stamp_jitter_s,
                              seam_start_rise_mm=sp.seam_start_rise_mm[0] + sp.seam_start_rise_mm[1] * float(seam[0]),
-                             seam_stop_rise_mm=sp.seam_stop_rise_mm[0] + sp.seam_stop_rise_mm[1] * float(seam[1]))
+                             seam_stop_rise_mm=sp.seam_stop_rise_mm[0] + sp.seam_stop_rise_mm[1] * float(seam[1]),
+                             arc_wander_mm=max(0.0, sp.arc_wander_mm[0] + sp.arc_wander_mm[1] * float(arc[0])),
+                             arc_wander_corr_s=sp.arc_wander_corr_s,
+                             arc_flutter_mm=max(0.0, sp.arc_flutter_mm[0] + sp.arc_flutter_mm[1] * float(arc[1])),
+                             camera_repeat_deg=sp.camera_repeat_deg, camera_repeat_mm=sp.camera_repeat_mm)
         rot_err, trans_err = w.tolist(), dt.tolist()
     else:
         true = CameraValues(**{**asdict(cfg)})

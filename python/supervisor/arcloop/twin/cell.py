@@ -247,7 +247,9 @@ class TwinCell:
                                        width=cam.width, height=cam.height, X_FC=tc.X_FC_array)
         self.X_FC = tc.X_FC_array
         self._X_FC_configured = np.array(cam.hand_eye_matrix())   # what the plan aimed the camera robot with
-        self._stamp_rng = np.random.default_rng([int(settings.seed), 0x57A])   # the stamps' jitter
+        self._chain_rng = np.random.default_rng([int(settings.seed), 0x57A])   # stamp jitter, arc wander
+        self._wander_mm = 0.0         # the arc's wander now (a random process in controller time)
+        self._X_FC_of_layer: dict[int, np.ndarray] = {}
         self._stamp_offset_s = 0.0    # the last frame's stamp minus its controller instant
         self._core = core
         n = plan.n_segments
@@ -589,13 +591,13 @@ class TwinCell:
             hotness = self.plant.hotness_after(off_s)
         X_WT = core.forward_kinematics(self.model, "ma2010", rq)
         X_WP = core.forward_kinematics(self.model, "d500b", sq) @ self.X_SP
-        X_WC = core.forward_kinematics(self.model, "ma1440", cq, frame="flange") @ self.X_FC
+        X_WC = core.forward_kinematics(self.model, "ma1440", cq, frame="flange") @ self._camera_on_flange(layer)
         R_CW, p_CW = rigid_inverse(X_WC)
         p_C_mirror = None
         if arc and heights is not None and seg is not None:
             fx = self.truth.scene
-            # the arc's bright centre above the true surface; higher on the seams (arc start, crater fill)
-            above = self.s.arc_offset_mm
+            # the arc's bright centre above the true surface, wandering; higher on the seams (arc start, crater fill)
+            above = self.s.arc_offset_mm + self._arc_wander()
             if seams is not None:
                 above += fx.seam_start_rise_mm if seg == seams[0] else fx.seam_stop_rise_mm if seg == seams[1] else 0.0
             s, d = self._flame_axis(X_WT, X_WP, float(heights[seg]) + above)
@@ -609,10 +611,38 @@ class TwinCell:
         # The camera's stamp: the controller instant plus the camera-to-controller offset and the stamp's jitter.
         offset = self.truth.true.time_offset_s
         if self.truth.scene.stamp_jitter_s > 0:
-            offset += self.truth.scene.stamp_jitter_s * float(self._stamp_rng.standard_normal())
+            offset += self.truth.scene.stamp_jitter_s * float(self._chain_rng.standard_normal())
         self._stamp_offset_s = offset
         return Scene(t_ns=int(round((t + offset) * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
                      job_line=int(line), layer=-1 if layer is None else int(layer), p_C_mirror=p_C_mirror)
+
+    def _arc_wander(self) -> float:
+        """The arc's bright centre along the torch axis, this frame (mm): a stationary Ornstein-Uhlenbeck
+        process stepped by one frame period of controller time, plus the frame's flutter."""
+        fx = self.truth.scene
+        if fx.arc_wander_mm <= 0 and fx.arc_flutter_mm <= 0:
+            return 0.0
+        a = math.exp(-1.0 / (self.s.fps * max(fx.arc_wander_corr_s, 1e-6)))
+        z = self._chain_rng.standard_normal(2)
+        self._wander_mm = a * self._wander_mm + fx.arc_wander_mm * math.sqrt(1.0 - a * a) * float(z[0])
+        return self._wander_mm + fx.arc_flutter_mm * float(z[1])
+
+    def _camera_on_flange(self, layer: int | None) -> np.ndarray:
+        """The true hand-eye with the camera robot's pose error at this layer (its repeatability, unseen by
+        the encoders: drawn per layer from the build's seed, the same on a resumed build)."""
+        fx = self.truth.scene
+        if layer is None or (fx.camera_repeat_deg <= 0 and fx.camera_repeat_mm <= 0):
+            return self.X_FC
+        X = self._X_FC_of_layer.get(layer)
+        if X is None:
+            from arcloop.twin.camera_truth import rotation_from_axis_angle
+
+            r = np.random.default_rng([int(self.truth.seed), 0x1A7, int(layer)]).standard_normal(6)
+            dX = np.eye(4)
+            dX[:3, :3] = rotation_from_axis_angle(np.radians(fx.camera_repeat_deg) * r[:3])
+            dX[:3, 3] = fx.camera_repeat_mm * r[3:]
+            X = self._X_FC_of_layer[layer] = self.X_FC @ dX
+        return X
 
     def _gate(self, target: float) -> None:
         """The emulator's clock asks to advance to `target`: wait until every frame before it is taken."""
