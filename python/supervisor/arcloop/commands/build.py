@@ -42,6 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--twin-camera-errors", choices=("drawn", "none"), default="drawn",
                    help="twin: drawn (the twin's true camera chain differs from the cell YAML's by realistic "
                         "calibration errors, with IR scene effects) or none (the ideal camera); docs/twin.md")
+    p.add_argument("--twin-daemon-camera", choices=("configured", "true"), default="configured",
+                   help="twin: the camera the daemon measures with: the cell YAML's (default, as on a real cell) or "
+                        "the twin's true intrinsics, distortion and hand-eye (a perfect calibration)")
     p.add_argument("--twin-fault", action="append", default=[], metavar="KIND@LAYER",
                    help="twin: make the twin's controller or cell fail once, mid-layer, in this build folder "
                         "(repeatable; kinds: alarm, pendant-hold, estop, state-loss, camera-loss, ftp-refuse)")
@@ -135,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         twin = TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
                            config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults,
                            renderer=args.twin_renderer, frame_drop_fraction=args.twin_frame_drop,
-                           camera_time_offset_s=args.twin_camera_offset, camera_errors=args.twin_camera_errors)
+                           camera_time_offset_s=args.twin_camera_offset, camera_errors=args.twin_camera_errors,
+                           daemon_camera=args.twin_daemon_camera)
         problems = twin.problems() if args.cell == "twin" else _cell_problems(args.cell)
         if problems:   # checked before planning or starting anything
             for problem in problems:
