@@ -27,3 +27,5 @@ echo "== The daemon's HSES position poll vs the MotoPlus UDP stream (bench/hses_
 $PY bench/hses_poll_bench.py --build build
 echo "== Daemon CPU per frame, GenICam (Aravis) path vs the same pipeline fed from memory (build/genicam_frame_bench)"
 build/genicam_frame_bench
+echo "== The twin camera chain's scene effects per frame vs the ideal camera (bench/camera_chain_bench.py)"
+$PY bench/camera_chain_bench.py

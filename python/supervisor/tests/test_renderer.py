@@ -317,8 +317,13 @@ def test_twin_cell_camera_renders_at_the_frame_rate_of_controller_time():
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     layer, fps = 5, 30.0
     session = _FakeSession()
-    cell = TwinCell(load_cell_config(REPO / "config/cell.yaml"), plan, default_plant_params(), session, None,
-                    TwinSettings(time_scale=20.0, fps=fps))
+    cfg = load_cell_config(REPO / "config/cell.yaml")
+    # the ideal camera (camera_errors "none"): stamps are the controller's instants, the cell's camera the
+    # configured one; the drawn chain is tested in test_camera_truth.py / test_camera_chain_e2e.py
+    from arcloop.twin.camera_truth import draw_camera_truth
+
+    cell = TwinCell(cfg, plan, default_plant_params(), session, None,
+                    TwinSettings(time_scale=20.0, fps=fps, camera_truth=draw_camera_truth(cfg.camera, 0, "none")))
     rendered, samples = [], {}
     render = cell.renderer.render
     cell.renderer.render = lambda scene: rendered.append(render(scene)) or rendered[-1]
