@@ -166,3 +166,49 @@ def test_the_statistics_estimator_recovers_errors_of_known_make_up():
     assert st.start_bias_mm == pytest.approx(start, abs=0.05) and st.stop_bias_mm == pytest.approx(stop, abs=0.05)
     assert st.layer_sigma_mm == pytest.approx(0.05, abs=0.015) and st.white_sigma_mm == pytest.approx(0.08, abs=0.01)
     assert st.smooth_sigma_mm < 0.03
+
+
+def test_the_twin_cell_draws_through_the_true_camera_and_stamps_with_its_clock(camera):
+    """TwinCell with a recorded truth: its camera model and hand-eye are the TRUE ones, its renderer has the
+    scene effects, and each frame's stamp is the controller's instant plus the offset, with the jitter."""
+    import dataclasses
+
+    from arcloop.config.process import load_process
+    from arcloop.plan import planner
+    from arcloop.twin.cell import TwinCell, TwinSettings
+    from arcloop.twin.plant import default_plant_params
+    from arcloop.util.paths import REPO
+
+    plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
+                             load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
+    truth = draw_camera_truth(camera, 9, camera_time_offset_s=0.004)
+    cfg = load_cell_config(CONFIG_DIR / "cell.yaml")
+    cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, ftp_password="x"))
+    cell = TwinCell(cfg, plan, default_plant_params(), None, None,
+                    TwinSettings(seed=9, render_idle=True, camera_truth=truth))
+    try:
+        # the cell's projection is the true camera's (OpenCV's model written out here), not the configured one's
+        p = np.array([10.0, 5.0, 500.0])
+        np.testing.assert_allclose(cell.camera.project(p), _opencv_project(truth.true, p), atol=1e-9)
+        assert np.abs(np.asarray(cell.camera.project(p)) - _opencv_project(truth.configured, p)).max() > 0.1
+        np.testing.assert_array_equal(cell.X_FC, truth.true.X_FC_array)
+        rc = cell.renderer.config
+        assert (rc.reflection_fraction, rc.dropout_probability, rc.peak_jitter) == (
+            truth.scene.reflection, truth.scene.frame_drop, truth.scene.flicker)
+        t0 = cell.emu.snapshot().time_s
+        stamps = np.array([cell._scene().t_ns for _ in range(300)]) * 1e-9 - t0
+        assert np.mean(stamps) == pytest.approx(0.004, abs=3 * truth.scene.stamp_jitter_s / np.sqrt(300))
+        assert np.std(stamps) == pytest.approx(truth.scene.stamp_jitter_s, rel=0.2)
+        assert cell.status()["camera_truth"] == truth.to_dict()
+    finally:
+        cell.emu.stop()
+
+
+def _opencv_project(c, p: np.ndarray) -> np.ndarray:
+    k1, k2, p1, p2, k3 = c.distortion
+    x, y = p[0] / p[2], p[1] / p[2]
+    r2 = x * x + y * y
+    radial = 1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return np.array([c.fx * xd + c.cx, c.fy * yd + c.cy])
