@@ -101,7 +101,7 @@ def test_closed_loop_build_against_the_twin(tmp_path):
     assert _twin_layers(db) == 5
     # The whole measurement chain (rendered frame -> flame -> kinematics -> ray vs torch axis ->
     # flattened height -> segment) against the twin's ground truth, the surface it deposited: what
-    # is left is the camera measurement noise the plant adds (about 0.3 mm), no bias.
+    # is left is what the twin's camera chain makes of it (docs/twin.md, the camera chain), no bias.
     with sqlite3.connect(db) as c:
         state = c.execute("SELECT state FROM twin_state ORDER BY layer DESC LIMIT 1").fetchone()[0]
         measured = c.execute("SELECT layer, segment, height_mm FROM heights WHERE layer >= 1").fetchall()

@@ -14,10 +14,12 @@ What a real cell does, the twin does through the same boundaries:
   under way); a job without ARCON (a dry run) deposits nothing;
 - the camera robot (MA1440) is where its own jobs (``///GROUP1 RB2``) moved it in the emulator;
 - while the arc burns, the camera renders frames of the arc where the kinematics put it: on the
-  torch axis, at the height the plant's surface has under the torch, seen from the camera robot's
-  pose through the camera model of the cell config; frames go out on ``arcloop/<cell>/camera/frame``
-  stamped with the emulator's controller clock (the clock of the state stream). The camera renders
-  while any job runs, with or without the arc;
+  torch axis, at the height the plant's TRUE surface has under the torch, seen from the camera robot's
+  pose through the twin's true camera chain (:mod:`arcloop.twin.camera_truth`: intrinsics, distortion,
+  hand-eye, clock offset drawn per build around the cell config's, which the daemon keeps; with the
+  IR scene effects); frames go out on ``arcloop/<cell>/camera/frame`` stamped with the emulator's
+  controller clock (the clock of the state stream) plus the chain's offset and jitter. The camera
+  renders while any job runs, with or without the arc;
 - faults (:mod:`arcloop.twin.faults`) armed for a layer fire when its weld job starts its middle
   welding move (ftp-refuse: at the job's upload);
 - when the cell config's ``camera.source.kind`` is ``genicam``, the camera is also a GigE Vision camera
