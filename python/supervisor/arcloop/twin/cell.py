@@ -300,6 +300,8 @@ class TwinCell:
                                                 arc_invisible_probability=0.0 if ideal else 0.01),
                                  projector=self._project, seed=settings.seed, backend=settings.renderer)
         self._seams: tuple[int, int] | None = None   # the welded layer's first and last segment (travel order)
+        self._render_surface: np.ndarray | None = None   # the plant's true surface samples the camera sees
+        self._p_P = np.asarray(plan.p_P, float)          # path points per layer in the part frame (closed: n+1)
         self._lock = threading.Lock()
         self._layer: int | None = None           # layer being welded
         self._run: _LayerRun | None = None       # the layer job whose arc is or was last on
@@ -465,6 +467,7 @@ class TwinCell:
         # The camera sees the part as it is: the plant's true surface (the measurement's errors come from
         # the camera chain, arcloop.twin.camera_truth; Plant.measure is the in-process stand-in).
         self._render_heights = p.segment_heights()
+        self._render_surface = p.surface_mm.copy()
         self._seams = (int(run.segment_of[0]), int(run.segment_of[-1]))
 
     def _arc_off(self, ev: ArcEvent) -> None:
@@ -587,6 +590,7 @@ class TwinCell:
             heights = self._render_heights
             seg = self._line_to_segment.get((snap.job.upper(), line))
             seams = self._seams
+            surface = self._render_surface
             # The part cools while the arc is off (between layers, during an interpass wait): the camera
             # sees that; the plant's state itself cools at the next ARCON.
             off_s = t - self._last_arc_off if (self._last_arc_off is not None and not arc) else 0.0
@@ -602,7 +606,8 @@ class TwinCell:
             above = self.s.arc_offset_mm + self._arc_wander()
             if seams is not None:
                 above += fx.seam_start_rise_mm if seg == seams[0] else fx.seam_stop_rise_mm if seg == seams[1] else 0.0
-            s, d = self._flame_axis(X_WT, X_WP, float(heights[seg]) + above)
+            h = self._surface_under_torch(X_WT, X_WP, layer, seg, surface)
+            s, d = self._flame_axis(X_WT, X_WP, (float(heights[seg]) if h is None else h) + above)
             p_W = X_WT[:3, 3] + s * X_WT[:3, 2]
             if fx.reflection > 0 and abs(d) > 1e-9:   # the arc mirrored about the surface (the pool's reflection)
                 p_C_mirror = R_CW @ (p_W - (2.0 * above / d) * X_WT[:3, 2]) + p_CW
@@ -617,6 +622,27 @@ class TwinCell:
         self._stamp_offset_s = offset
         return Scene(t_ns=int(round((t + offset) * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
                      job_line=int(line), layer=-1 if layer is None else int(layer), p_C_mirror=p_C_mirror)
+
+    def _surface_under_torch(self, X_WT: np.ndarray, X_WP: np.ndarray, layer: int | None, seg: int,
+                             surface: np.ndarray | None) -> float | None:
+        """The plant's true surface where the torch is along segment ``seg`` (its samples interpolated at the
+        torch's projection onto the segment's chord in the part frame), None when that cannot be said."""
+        n = self.plan.n_segments
+        if surface is None or layer is None or not (0 <= layer < len(self._p_P)) or self._p_P.shape[1] < n + 1:
+            return None
+        sps = surface.size // n
+        R_PW, p_PW = rigid_inverse(X_WP)
+        p = R_PW @ X_WT[:3, 3] + p_PW
+        a, b = self._p_P[layer, seg], self._p_P[layer, seg + 1]
+        ab = b - a
+        den = float(ab @ ab)
+        frac = min(max(float((p - a) @ ab) / den, 0.0), 1.0) if den > 0 else 0.5
+        x = seg * sps + frac * sps - 0.5            # sample j of the segment sits at (j + 0.5) / sps
+        if not self.plant.closed:
+            x = min(max(x, 0.0), surface.size - 1.0)
+        i0 = int(math.floor(x))
+        w = x - i0
+        return float((1.0 - w) * surface[i0 % surface.size] + w * surface[(i0 + 1) % surface.size])
 
     def _arc_wander(self) -> float:
         """The arc's bright centre along the torch axis, this frame (mm): a stationary Ornstein-Uhlenbeck
