@@ -65,6 +65,7 @@ def test_a_daemon_with_the_true_camera_measures_better_than_one_with_the_drawn_c
     # the part of it that varies along the path survives the height-offset calibration, too
     spread = {k: float(np.std(v[ok])) for k, v in errors.items()}
     assert spread["configured"] > spread["true"], spread
+    print(f"base layer, raw heights - true - arc offset: RMS {rms}, std {spread}")
     # and the build folder records the truth the twin ran with
     on_disk = json.loads((tmp_path / "configured" / "run" / TRUTH_FILE).read_text())
     assert on_disk["true"]["fx"] == truth.true.fx and on_disk["scene"]["arc_wander_mm"] == 0.0
