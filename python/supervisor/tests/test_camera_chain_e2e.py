@@ -3,9 +3,9 @@ part, the same frames) measured by a daemon configured with the twin's TRUE came
 YAML's (the drawn calibration error). Real processes (arcloop build, arcloopd, the twin) on loopback.
 
 The twin's scene effects are off in this record (only the chain's calibration differs) and the check is the
-base layer's raw heights (the store's plus the height offset calibrated on them): the arc is drawn ``arc_offset_mm`` above the
-plant's true surface, so a daemon with the true camera reads true + that offset; a wrong calibration adds its
-error on top."""
+base layer's raw heights (the store's plus the height offset calibrated on them): the arc is drawn
+``arc_offset_mm`` above the plant's true surface, so a daemon with the true camera reads true + that offset;
+a wrong calibration adds its error on top."""
 from __future__ import annotations
 
 import io

@@ -31,7 +31,8 @@ def test_the_draw_is_seeded_and_the_daemon_keeps_the_configured_camera(camera):
     assert a.to_dict() == b.to_dict()
     assert a.true.fx != c.true.fx and a.true.time_offset_s != c.true.time_offset_s
     # the configured chain is the cell YAML's, untouched
-    assert (a.configured.fx, a.configured.cy, a.configured.distortion) == (camera.fx, camera.cy, list(camera.distortion))
+    assert (a.configured.fx, a.configured.cy, a.configured.distortion) == (camera.fx, camera.cy,
+                                                                            list(camera.distortion))
     np.testing.assert_array_equal(a.configured.X_FC_array, np.asarray(camera.hand_eye_matrix()))
     # the true hand-eye is the configured one composed with the recorded error (camera frame)
     dX = np.eye(4)
@@ -102,8 +103,10 @@ def test_the_true_camera_section_loads_as_a_cell_camera(camera):
 
 @pytest.mark.parametrize("kw, needle", [
     ({"frame_drop_fraction": -0.1}, "--twin-frame-drop"), ({"frame_drop_fraction": 0.95}, "--twin-frame-drop"),
-    ({"frame_drop_fraction": float("nan")}, "--twin-frame-drop"), ({"camera_time_offset_s": 2.0}, "--twin-camera-offset"),
-    ({"camera_time_offset_s": float("inf")}, "--twin-camera-offset"), ({"camera_errors": "all"}, "--twin-camera-errors"),
+    ({"frame_drop_fraction": float("nan")}, "--twin-frame-drop"),
+    ({"camera_time_offset_s": 2.0}, "--twin-camera-offset"),
+    ({"camera_time_offset_s": float("inf")}, "--twin-camera-offset"),
+    ({"camera_errors": "all"}, "--twin-camera-errors"),
     ({"daemon_camera": "best"}, "daemon_camera")])
 def test_twin_options_name_the_bad_value(kw, needle):
     problems = TwinOptions(**kw).problems()
@@ -119,7 +122,8 @@ def test_the_command_lines_refuse_a_bad_override(tmp_path):
     assert not (tmp_path / "b").exists()
     r = subprocess.run([sys.executable, "-m", "arcloop", "twin", "run", "--plan", str(tmp_path / "none.npz"),
                         "--camera-offset", "3"], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2 and "--camera-offset: expected a camera-to-controller offset of -1..1 s, got 3.0" in r.stderr
+    assert r.returncode == 2
+    assert "--camera-offset: expected a camera-to-controller offset of -1..1 s, got 3.0" in r.stderr
 
 
 def _scene(mirror: bool) -> Scene:

@@ -708,7 +708,8 @@ class TwinCell:
                             # publication's BLOCK); counts what it could not send within 2 s.
                             # The chain's offset and jitter ride on it in host time (the controller runs
                             # time_scale x faster than the host clock).
-                            host_ns = time.monotonic_ns() + int(self._stamp_offset_s * 1e9 / max(1.0, self.s.time_scale))
+                            host_ns = time.monotonic_ns() + int(self._stamp_offset_s * 1e9
+                                                                / max(1.0, self.s.time_scale))
                             self.gv_camera.send(encode_frame(frame.pixels, host_ns, frame.index,
                                                              frame.job_line, frame.layer, frame.flags), wait_s=2.0)
                         self._pub.put(msg)
