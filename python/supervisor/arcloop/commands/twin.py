@@ -19,6 +19,10 @@
   ``config/twin/plant.calibrated.yaml`` (atomically; the committed ``config/twin/plant.yaml`` only with
   ``--overwrite``; an existing file is never replaced without it) and prints the fit quality against the real runs and a
   cross-validation (fit on two builds, predict the third's per-layer RMS error).
+- ``arcloop twin validate --out DIR [--data DIR] [--law linear|saturating|both] [--draws 40] [--level 0.9]
+  [--max-evals 400] [--no-profiles]``: leave-one-run-out validation of the plant with bootstrap prediction
+  intervals (:mod:`arcloop.twin.validate`); writes ``DIR/validation.json`` and ``DIR/validation.md``
+  (atomically). Exit 2 on a missing data folder or a bad CSV.
 """
 from __future__ import annotations
 
@@ -28,7 +32,7 @@ from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    sub = p.add_subparsers(dest="twin_command", metavar="{dx200,calibrate,run}", required=True)
+    sub = p.add_subparsers(dest="twin_command", metavar="{dx200,calibrate,validate,run}", required=True)
     r = sub.add_parser("run", help="the twin cell: emulator + plant + IR camera (what `arcloop build --cell twin` starts)")
     r.add_argument("--plan", required=True, help="the plan file (arcloop plan / arcloop build write it)")
     r.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (the daemon's)")
@@ -66,6 +70,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("--window", type=int, default=15, help="layers per windowed replay (default: 15)")
     c.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
     c.add_argument("--no-cross-validation", action="store_true", help="skip the leave-one-build-out check")
+    c.add_argument("--hotness-law", choices=("linear", "saturating"), default="linear",
+                   help="how the thermal energy gives the hotness (default: linear; see PlantParams.hotness_law)")
+    v = sub.add_parser("validate", help="leave-one-run-out validation of the plant with prediction intervals")
+    v.add_argument("--out", required=True, help="folder for validation.json and validation.md")
+    v.add_argument("--data", default=None, help="folder with the rpi_bent_tube CSVs (default: fixtures/rpi_bent_tube; "
+                   "/work/shared/data/rpi_bent_tube adds the IR avg_temp column)")
+    v.add_argument("--law", choices=("linear", "saturating", "both"), default="both",
+                   help="hotness law(s) to validate (default: both, compared)")
+    v.add_argument("--draws", type=int, default=40, help="bootstrap draws per held-out run (default: 40)")
+    v.add_argument("--level", type=float, default=0.9, help="prediction interval level (default: 0.9)")
+    v.add_argument("--window", type=int, default=15, help="layers per windowed replay in the fits (default: 15)")
+    v.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
+    v.add_argument("--layers", type=int, default=None, help="only the first N layers of every run (quick checks)")
+    v.add_argument("--no-profiles", action="store_true", help="skip the stand-off and inter-layer time refits")
 
 
 def _port_arg(text: str) -> int | None:
@@ -99,6 +117,8 @@ def _fault_arg(text: str):
 def run(args: argparse.Namespace) -> int:
     if args.twin_command == "calibrate":
         return _run_calibrate(args)
+    if args.twin_command == "validate":
+        return _run_validate(args)
     if args.twin_command == "run":
         return _run_cell(args)
     return _run_dx200(args)
@@ -235,7 +255,7 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         return 2
     try:
         params, _ = calibrate(data, window=args.window, cross_validate=not args.no_cross_validation,
-                              max_nfev=args.max_evals)
+                              max_nfev=args.max_evals, hotness_law=args.hotness_law)
     except ValueError as e:
         print(f"arcloop twin calibrate: error: {e}", file=sys.stderr)
         return 2
@@ -247,4 +267,36 @@ def _run_calibrate(args: argparse.Namespace) -> int:
     if out.resolve() != (CONFIG_DIR / "twin" / "plant.yaml").resolve():
         print(f"  the twin still uses {CONFIG_DIR / 'twin' / 'plant.yaml'}: compare, then run again with --overwrite "
               f"(or copy the file) to use the new fit")
+    return 0
+
+
+def _run_validate(args: argparse.Namespace) -> int:
+    import json
+
+    from arcloop.twin.calibrate import _plain
+    from arcloop.twin.plant import write_atomic
+    from arcloop.twin.validate import markdown, validate
+    from arcloop.util.paths import REAL_RUNS_DIR
+
+    data = Path(args.data) if args.data else REAL_RUNS_DIR
+    if not data.is_dir():
+        print(f"arcloop twin validate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)",
+              file=sys.stderr)
+        return 2
+    if args.draws < 2 or not 0.0 < args.level < 1.0 or (args.layers is not None and args.layers < 12):
+        print("arcloop twin validate: error: expected --draws >= 2, 0 < --level < 1, --layers >= 12",
+              file=sys.stderr)
+        return 2
+    laws = ("linear", "saturating") if args.law == "both" else (args.law,)
+    try:
+        report = validate(data, laws=laws, window=args.window, max_nfev=args.max_evals, draws=args.draws,
+                          level=args.level, profiles=not args.no_profiles, layers=args.layers)
+    except ValueError as e:
+        print(f"arcloop twin validate: error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_atomic(out / "validation.json", (json.dumps(_plain(report), indent=1) + "\n").encode())
+    write_atomic(out / "validation.md", markdown(report).encode())
+    print(f"wrote {out / 'validation.json'} and {out / 'validation.md'}")
     return 0

@@ -39,7 +39,9 @@ RUNS = ("open_loop_hot_model", "closed_loop_cold_model", "closed_loop_hot_model"
 SHORT = {"open_loop_hot_model": "OH", "closed_loop_cold_model": "CC", "closed_loop_hot_model": "CH"}
 REAL_FINAL_RMSE = {"OH": 10.55, "CC": 1.18, "CH": 0.57}   # docs/process.md, real data
 SEGMENT_LENGTH_MM = np.pi * 50.0 / 50.0                    # 50 points on the D=50 mm circle
-INTERLAYER_S = 10.0                                         # torch return between layers (assumed)
+# torch return between layers: assumed. Neither rpi_bent_tube (per layer and segment, no clock) nor
+# rpi_flame_tracks (per frame: layer, job line, position, no clock) carries a timestamp
+INTERLAYER_S = 10.0
 
 
 @dataclass
@@ -124,7 +126,6 @@ X0 = np.array([np.log(600.0), np.log(3e5), 0.0, 0.0, 0.2, 0.2, 0.1, 0.01, 0.2, 0
 LO = np.array([np.log(30.0), np.log(1e4), -0.6, -0.2, 0.0, 0.0, 0.0, 0.0, 0.0, -5.0, -5.0, -15.0])
 HI = np.array([np.log(2e4), np.log(1e8), 0.6, 0.2, 0.95, 3.0, 0.45, 0.2, 1.0, 5.0, 5.0, 15.0])
 SCALE = np.array([1, 1, .1, .05, .2, .2, .1, .01, .2, .5, .5, 1.0])
-HOTNESS_CAP = 3.0   # the fit may find the real tube hotter than the hot model's part (w > 1)
 
 
 def params_from_x(x: np.ndarray, base: PlantParams) -> PlantParams:
@@ -133,13 +134,13 @@ def params_from_x(x: np.ndarray, base: PlantParams) -> PlantParams:
     return dataclasses.replace(
         base, tau_s=tau, hot_energy_j=e_hot, speed_exponent_offset=float(x[2]), direction_log_gain=float(x[3]),
         start_deficit=float(x[4]), stop_excess=float(x[5]), reflow=float(x[6]), standoff_loss_per_mm=float(x[7]),
-        initial_energy_j=float(x[8]) * steady, hotness_max=HOTNESS_CAP,
+        initial_energy_j=float(x[8]) * steady, hotness_max=None,
         measurement=dataclasses.replace(base.measurement, start_bias_mm=float(x[9]), stop_bias_mm=float(x[10]),
                                         lag_mm=float(x[11])))
 
 
 def replay(params: PlantParams, run: RealRun, dh_nom: np.ndarray, window: int | None = None,
-           noise: bool = False, seed: int = 0, increments: bool = False):
+           noise: bool = False, seed: int = 0, increments: bool = False, interlayer_s: float = INTERLAYER_S):
     """Measured height errors (layers, segments) of the plant depositing the run's real speeds.
 
     The plant's true heights plus the measurement's start/stop biases (noise off unless
@@ -158,7 +159,7 @@ def replay(params: PlantParams, run: RealRun, dh_nom: np.ndarray, window: int | 
         if window and i % window == 0 and np.isfinite(run.error[i - 1]).sum() > n // 2:
             measured = _fill(run.error[i - 1], plant.segment_heights() - h_prev_plan)
             plant.set_surface(h_prev_plan + measured - plant.measurement_bias(int(run.direction[i - 1])))
-        plant.cool(INTERLAYER_S)
+        plant.cool(interlayer_s)
         res = plant.deposit_layer(run.speed[i], int(run.direction[i]), planned_surface_mm=h_prev_plan, noise=noise)
         d = int(run.direction[i])
         h_meas = plant.measure(direction=d) if noise else plant.lagged_heights(d) + plant.measurement_bias(d)
@@ -167,14 +168,15 @@ def replay(params: PlantParams, run: RealRun, dh_nom: np.ndarray, window: int | 
     return (out, inc) if increments else out
 
 
-def replay_hotness(params: PlantParams, run: RealRun, dh_nom: np.ndarray) -> np.ndarray:
+def replay_hotness(params: PlantParams, run: RealRun, dh_nom: np.ndarray,
+                   interlayer_s: float = INTERLAYER_S) -> np.ndarray:
     """The plant's hotness w at the end of every layer of a replay of the run's speeds."""
     plant = Plant(dataclasses.replace(params, samples_per_segment=2), dh_nom.size, SEGMENT_LENGTH_MM)
     plant.set_surface(dh_nom)
     w = np.zeros(run.layers)
     w[0] = plant.hotness
     for i in range(1, run.layers):
-        plant.cool(INTERLAYER_S)
+        plant.cool(interlayer_s)
         plant.deposit_layer(run.speed[i], int(run.direction[i]), noise=False)
         w[i] = plant.hotness
     return w
@@ -192,28 +194,65 @@ def _fill(row: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
     return row
 
 
-def fit_plant(runs: list[RealRun], dh_nom: np.ndarray, base: PlantParams, window: int = 15,
-              max_nfev: int = 400) -> tuple[PlantParams, dict]:
-    """Least-squares fit of the deposition parameters on the windowed replay of ``runs``."""
+@dataclass
+class FitResult:
+    """A least-squares fit of the plant: the parameters, the report, and what the uncertainty needs."""
+
+    params: PlantParams
+    info: dict
+    x: np.ndarray              # the solution in the fit's coordinates (FIT_NAMES)
+    jac: np.ndarray            # Jacobian of the residuals at x (residuals x parameters)
+    residuals: np.ndarray      # (mm), in blocks of ``block`` values (one layer of one run)
+    block: int                 # residuals per layer (the segments)
+    fixed: tuple[int, ...]     # indices of FIT_NAMES held at X0 (not fitted)
+
+
+def fit_plant_full(runs: list[RealRun], dh_nom: np.ndarray, base: PlantParams, window: int = 15,
+                   max_nfev: int = 400, interlayer_s: float = INTERLAYER_S,
+                   fixed: dict[int, float] | None = None) -> FitResult:
+    """Least-squares fit of the deposition parameters on the windowed replay of ``runs``.
+
+    ``fixed``: parameters (index into FIT_NAMES -> value) held, not fitted (a profile)."""
     from scipy.optimize import least_squares
 
     fit_base = dataclasses.replace(base, samples_per_segment=4)
+    fixed = dict(fixed or {})
+    free = np.array([i for i in range(X0.size) if i not in fixed], dtype=int)
+    x_full = X0.copy()
+    for i, v in fixed.items():
+        x_full[i] = v
 
-    def residuals(x: np.ndarray) -> np.ndarray:
-        p = params_from_x(x, fit_base)
+    def expand(xf: np.ndarray) -> np.ndarray:
+        x = x_full.copy()
+        x[free] = xf
+        return x
+
+    def residuals(xf: np.ndarray) -> np.ndarray:
+        p = params_from_x(expand(xf), fit_base)
         out = []
         for r in runs:
-            e = replay(p, r, dh_nom, window=window)
+            e = replay(p, r, dh_nom, window=window, interlayer_s=interlayer_s)
             d = (e - r.error)[1:]
             out.append(np.where(np.isfinite(d), d, 0.0).ravel())
         return np.concatenate(out)
 
-    sol = least_squares(residuals, X0, bounds=(LO, HI), x_scale=SCALE,
-                        max_nfev=max_nfev, diff_step=1e-3)
-    p = params_from_x(sol.x, base)
+    sol = least_squares(residuals, np.clip(X0[free], LO[free], HI[free]), bounds=(LO[free], HI[free]),
+                        x_scale=SCALE[free], max_nfev=max_nfev, diff_step=1e-3)
+    x = expand(sol.x)
+    p = params_from_x(x, base)
     info = {"cost_rms_mm": float(np.sqrt(np.mean(sol.fun ** 2))), "nfev": int(sol.nfev), "status": int(sol.status),
-            "runs": [r.short for r in runs], "window_layers": window}
-    return p, info
+            "runs": [r.short for r in runs], "window_layers": window, "interlayer_s": float(interlayer_s),
+            "hotness_law": base.hotness_law}
+    jac = np.zeros((sol.fun.size, X0.size))
+    jac[:, free] = sol.jac
+    return FitResult(p, info, x, jac, sol.fun.copy(), dh_nom.size, tuple(sorted(fixed)))
+
+
+def fit_plant(runs: list[RealRun], dh_nom: np.ndarray, base: PlantParams, window: int = 15,
+              max_nfev: int = 400, interlayer_s: float = INTERLAYER_S) -> tuple[PlantParams, dict]:
+    """Least-squares fit of the deposition parameters on the windowed replay of ``runs``."""
+    f = fit_plant_full(runs, dh_nom, base, window, max_nfev, interlayer_s)
+    return f.params, f.info
 
 
 def estimate_measurement_noise(runs: list[RealRun], first_layer: int = 5,
@@ -316,10 +355,13 @@ def per_layer_rmse(err: np.ndarray) -> np.ndarray:
 
 
 def calibrate(data_dir: str | Path, base: PlantParams | None = None, window: int = 15,
-              cross_validate: bool = True, max_nfev: int = 400, out=print) -> tuple[PlantParams, dict]:
+              cross_validate: bool = True, max_nfev: int = 400, out=print,
+              hotness_law: str | None = None) -> tuple[PlantParams, dict]:
     """The whole calibration; prints fit quality and the cross-validation with ``out``."""
     data_dir = Path(data_dir)
     base = base or PlantParams()
+    if hotness_law is not None:
+        base = dataclasses.replace(base, hotness_law=hotness_law)
     runs = read_runs(data_dir)
     dh_nom = nominal_increment(runs)
     report: dict = {"data": str(data_dir)}
@@ -342,7 +384,7 @@ def calibrate(data_dir: str | Path, base: PlantParams | None = None, window: int
     params, info = fit_plant(runs, dh_nom, base, window=window, max_nfev=max_nfev)
     out(f"fit on {info['runs']}: windowed replay ({window} layers) residual RMS {info['cost_rms_mm']:.3f} mm "
         f"after {info['nfev']} evaluations")
-    for name in ("tau_s", "hot_energy_j", "hotness_max", "initial_energy_j", "speed_exponent_offset", "direction_log_gain",
+    for name in ("tau_s", "hot_energy_j", "initial_energy_j", "speed_exponent_offset", "direction_log_gain",
                  "start_deficit", "stop_excess", "reflow", "standoff_loss_per_mm", "bead_noise_log_sigma"):
         out(f"  {name} = {getattr(params, name):.4g}")
     out(f"  measurement lag {params.measurement.lag_mm:.2f} mm; bias at arc start {params.measurement.start_bias_mm:.3f} mm, "

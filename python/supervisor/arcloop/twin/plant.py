@@ -13,7 +13,9 @@ into ``config/twin/plant.yaml``):
   model (the limits); ``c_v`` is the fitted deviation of the real tube from the coupons.
 - Hotness from a lumped thermal energy ``theta`` (J above ambient): it rises with the arc
   power while the arc is on and decays with time constant ``tau_s`` (Newton cooling, exact
-  for piecewise-constant power); ``w = min(theta / hot_energy_j, hotness_max)``.
+  for piecewise-constant power); ``w = theta / hot_energy_j`` (``hotness_law: linear``, no cap:
+  heat in and out balance at ``theta <= arc_power_w * tau_s``) or ``w = 1 - exp(-theta / hot_energy_j)``
+  (``saturating``: the hot model is the limit of a part at its hottest steady state).
 - Arc-start deficit and arc-stop excess near the ends of the layer (in travel order),
   a small direction dependence, bead-to-bead noise (log-normal, correlated along the path),
   weld-pool reflow (a diffusion of the surface along the path after each layer), and a
@@ -97,8 +99,14 @@ class PlantParams:
     tau_s: float = field(600.0, doc="Thermal time constant of the part (s).", min=1e-3)
     hot_energy_j: float = field(3.0e5, doc="Thermal energy at which the part is as hot as the hot model's "
                                 "(w = theta / hot_energy_j = 1) (J).", min=1e-3)
-    hotness_max: float = field(1.0, doc="Cap of the hotness w: 1 keeps the hot model as the limit; > 1 lets a part "
-                               "hotter than the hot model's part extrapolate past it.", min=0.0, max=5.0)
+    hotness_law: str = field("linear", doc="How the thermal energy gives the hotness w: 'linear' w = theta / "
+                             "hot_energy_j (no cap: the heat balance bounds theta at arc_power_w * tau_s, so w at "
+                             "arc_power_w * tau_s / hot_energy_j); 'saturating' w = 1 - exp(-theta / hot_energy_j) "
+                             "(the hot model is the deposit of a part at its hottest steady state, w -> 1).",
+                             choices=("linear", "saturating"))
+    hotness_max: float | None = field(None, doc="Legacy hand cap of w (earlier fits wrote 3.0; it never bound: the "
+                                      "heat balance stops w below it). None: no cap. The calibration no longer "
+                                      "writes it.", min=0.0)
     initial_energy_j: float = field(0.0, doc="Thermal energy before the first layer (J above ambient).", min=0.0)
     speed_exponent_offset: float = field(0.0, doc="c_v: the real part's exponent minus the models' (0 on coupons).")
     speed_ref_mm_s: float = field(6.0, doc="Speed where the c_v correction is 1 (mm/s).", min=1e-3)
@@ -152,6 +160,21 @@ def default_plant_params() -> PlantParams:
 
     p = CONFIG_DIR / "twin" / "plant.yaml"
     return load_plant_params(p) if p.is_file() else PlantParams()
+
+
+def hotness_of(p: PlantParams, theta_j: np.ndarray | float) -> np.ndarray:
+    """The hotness w of a part holding ``theta_j`` (J above ambient) under ``p.hotness_law``."""
+    x = np.asarray(theta_j, dtype=float) / p.hot_energy_j
+    w = -np.expm1(-x) if p.hotness_law == "saturating" else x
+    return w if p.hotness_max is None else np.minimum(w, p.hotness_max)
+
+
+def steady_hotness(p: PlantParams, arc_s: float, dwell_s: float) -> float:
+    """The hotness at the end of a layer once heat in (``arc_s`` of arc per layer) and heat out (Newton
+    cooling, also over the ``dwell_s`` between layers) balance: the periodic steady state of the model."""
+    a, d = np.exp(-arc_s / p.tau_s), np.exp(-dwell_s / p.tau_s)
+    theta = p.arc_power_w * p.tau_s * (1 - a) / (1 - a * d)
+    return float(hotness_of(p, theta))
 
 
 @dataclass
@@ -220,13 +243,13 @@ class Plant:
 
     @property
     def hotness(self) -> float:
-        return float(min(self.theta_j / self.params.hot_energy_j, self.params.hotness_max))
+        return float(hotness_of(self.params, self.theta_j))
 
     def hotness_after(self, seconds: float) -> float:
         """The hotness after ``seconds`` more of arc-off cooling, without changing the state (what the
         camera sees while the part cools between layers)."""
         theta = self.theta_j * float(np.exp(-max(0.0, seconds) / self.params.tau_s))
-        return float(min(theta / self.params.hot_energy_j, self.params.hotness_max))
+        return float(hotness_of(self.params, theta))
 
     def segment_heights(self) -> np.ndarray:
         return self.surface_mm.reshape(self.n_segments, self.sps).mean(axis=1)
@@ -355,7 +378,7 @@ class Plant:
         # lumped thermal energy while the arc is on: theta(t) = theta0 e^-t/tau + P tau (1 - e^-t/tau)
         decay = np.exp(-t_travel / p.tau_s)
         theta_t = self.theta_j * decay + p.arc_power_w * p.tau_s * (1 - decay)
-        w_travel = np.minimum(theta_t / p.hot_energy_j, p.hotness_max)
+        w_travel = hotness_of(p, theta_t)
         w = np.empty(self.n_samples)
         w[order] = w_travel
         cover = np.empty(self.n_samples)
