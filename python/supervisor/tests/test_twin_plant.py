@@ -29,8 +29,8 @@ def test_cold_and_hot_models_are_the_limits():
     cold = Plant(quiet(arc_power_w=0.0, initial_energy_j=0.0), N, SEG)
     res = cold.deposit_layer(v, 1, noise=False)
     np.testing.assert_allclose(res.dh_mm, np.exp(-0.4619 * np.log(v) + 1.647), rtol=1e-9)
-    # a saturated part (energy >> hot_energy) with hotness_max 1 deposits the hot model
-    hot = Plant(quiet(hot_energy_j=1.0, initial_energy_j=1e6, tau_s=1e6), N, SEG)
+    # a saturated part (energy >> hot_energy, saturating hotness law) deposits the hot model
+    hot = Plant(quiet(hot_energy_j=1.0, initial_energy_j=1e6, tau_s=1e6, hotness_law="saturating"), N, SEG)
     res = hot.deposit_layer(v, 1, noise=False)
     np.testing.assert_allclose(res.dh_mm, np.exp(-0.37 * np.log(v) + 1.215), rtol=1e-9)
     # in between, the bead lies between the two limits

@@ -7,10 +7,14 @@ Method
   three real builds, its noise estimated on those two only, and the third is predicted by an
   open-loop replay of its commanded speeds from its measured first layer (no reset from its
   measurements afterwards), heights compared per layer and per segment.
-- Prediction intervals by parametric bootstrap: ``draws`` parameter vectors from a normal with the
-  fit's cluster-robust (sandwich) covariance, clusters = one layer of one run (the residuals of a
-  layer are correlated along the path), parameters at a bound held there; each draw replays the
-  held-out run with the plant's bead and measurement noise on (its own seed). The interval of a
+- Prediction intervals by bootstrap, three parts per draw: (1) parametric: a parameter vector from a
+  normal with the fit's cluster-robust (sandwich) covariance, clusters = one layer of one run (the
+  residuals of a layer are correlated along the path), parameters at a bound held there; (2) the
+  plant's bead and measurement noise on (the draw's own seed); (3) residual-based model error: the
+  training runs' windowed-replay errors drift within a window (the model's increment is off by a
+  little per layer, differently in each stretch of a build); the per-segment drift rates (mm/layer) of
+  every training window are a pool, and every ``window`` layers of the held-out replay add the drift of
+  a window drawn from it (a block bootstrap of the residuals, along-path correlation kept). The interval of a
   figure is the ``(1-level)/2`` and ``(1+level)/2`` quantiles over the draws; the coverage is the
   fraction of the held-out real figures inside their intervals (per layer, per layer and segment).
 - One-step-ahead increments by speed: the plant restarted from the measured heights every layer
@@ -67,11 +71,14 @@ def parameter_covariance(fit: cal.FitResult, robust: bool = True) -> np.ndarray:
 
 def draw_parameters(fit: cal.FitResult, cov: np.ndarray, draws: int, rng: np.random.Generator) -> np.ndarray:
     """``draws`` parameter vectors ~ N(x, cov), clipped to the fit's bounds (row 0 is x itself)."""
-    # eigh, not cholesky: the covariance is singular where parameters are held
-    vals, vecs = np.linalg.eigh((cov + cov.T) / 2)
-    root = vecs * np.sqrt(np.clip(vals, 0.0, None))
-    xs = fit.x[None, :] + rng.standard_normal((draws, fit.x.size)) @ root.T
-    xs[0] = fit.x
+    xs = np.repeat(fit.x[None, :], draws, axis=0)
+    free = np.flatnonzero(np.diag(cov) > 0)     # held parameters stay exactly where they are
+    if free.size:
+        c = cov[np.ix_(free, free)]
+        # eigh, not cholesky: a sandwich covariance may be near singular
+        vals, vecs = np.linalg.eigh((c + c.T) / 2)
+        root = vecs * np.sqrt(np.clip(vals, 0.0, None))
+        xs[1:, free] += rng.standard_normal((draws - 1, free.size)) @ root.T
     return np.clip(xs, cal.LO, cal.HI)
 
 
@@ -102,9 +109,46 @@ def training_base(train: list[cal.RealRun], dh_nom: np.ndarray, base: PlantParam
     return dataclasses.replace(base, measurement=noise, bead_noise_log_sigma=float(bead_mm / np.mean(dh_nom)))
 
 
+def window_drifts(params: PlantParams, runs: list[cal.RealRun], dh_nom: np.ndarray, window: int,
+                  interlayer_s: float = cal.INTERLAYER_S) -> np.ndarray:
+    """Per-segment drift rates (mm/layer) of the real-minus-twin height error within every window of the
+    windowed replay of ``runs`` (rows: windows, columns: segments; least-squares slopes)."""
+    p = dataclasses.replace(params, samples_per_segment=4)
+    rows = []
+    for r in runs:
+        d = r.error - cal.replay(p, r, dh_nom, window=window, interlayer_s=interlayer_s)
+        for start in range(0, r.layers, window):
+            # the window's layers start..start+window-1 grow from the surface reset at layer start-1
+            lo = max(start - 1, 0)
+            blk = d[lo:start + window]
+            if blk.shape[0] < 4:
+                continue
+            t = np.arange(blk.shape[0], dtype=float) - (blk.shape[0] - 1) / 2
+            ok = np.isfinite(blk)
+            mean = np.nansum(blk, axis=0) / np.maximum(ok.sum(axis=0), 1)
+            tt = np.where(ok, t[:, None], 0.0)
+            slope = np.nansum(np.where(ok, (blk - mean) * tt, 0.0), axis=0) / np.maximum((tt ** 2).sum(axis=0), 1e-9)
+            rows.append(np.where(ok.sum(axis=0) >= 4, slope, 0.0))
+    return np.array(rows) if rows else np.zeros((1, dh_nom.size))
+
+
+def model_error_paths(pool: np.ndarray, layers: int, window: int, draws: int, rng: np.random.Generator) -> np.ndarray:
+    """(draws, layers, segments) cumulative model-error offsets: every ``window`` layers a drift rate drawn
+    from ``pool`` (row 0, the point prediction, gets none)."""
+    out = np.zeros((draws, layers, pool.shape[1]))
+    for k in range(1, draws):
+        rate = np.zeros((layers, pool.shape[1]))
+        for start in range(1, layers, window):
+            rate[start:start + window] = pool[rng.integers(pool.shape[0])]
+        out[k] = np.cumsum(rate, axis=0)
+    return out
+
+
 def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws: int = 40, level: float = 0.9,
-                seed: int = 0, interlayer_s: float = cal.INTERLAYER_S) -> dict:
-    """The open-loop replay of ``held``'s commanded speeds through ``fit``'s plant, with bootstrap intervals."""
+                seed: int = 0, interlayer_s: float = cal.INTERLAYER_S, train: list[cal.RealRun] | None = None,
+                window: int = 15) -> dict:
+    """The open-loop replay of ``held``'s commanded speeds through ``fit``'s plant, with bootstrap intervals
+    (model error from the windowed replay of ``train``; none without it)."""
     rng = np.random.default_rng(seed)
     cov = parameter_covariance(fit)
     xs = draw_parameters(fit, cov, draws, rng)
@@ -112,10 +156,14 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
     point = cal.replay(base, held, dh_nom, window=None, interlayer_s=interlayer_s)
     sims = np.stack([cal.replay(cal.params_from_x(x, base), held, dh_nom, window=None, noise=True, seed=seed + k,
                                 interlayer_s=interlayer_s) for k, x in enumerate(xs)])
+    pool = window_drifts(fit.params, train, dh_nom, window, interlayer_s) if train else np.zeros((1, dh_nom.size))
+    sims = sims + model_error_paths(pool, held.layers, window, draws, rng)
     real = held.error
     rm_real, rm_sims = cal.per_layer_rmse(real), np.sqrt(np.nanmean(sims ** 2, axis=2))
     rlo, rmed, rhi = interval(rm_sims, level)
     slo, _, shi = interval(sims, level)
+    mn_real, mn_sims = np.nanmean(real, axis=1), np.nanmean(sims, axis=2)
+    mlo, mmed, mhi = interval(mn_sims, level)
     inc_real, inc_sims = mean_increment(real, dh_nom), mean_increment(sims, dh_nom)
     blocks = []
     for lo, hi in ((2, 10), (11, 30), (31, 60), (61, held.layers)):
@@ -137,6 +185,13 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
         "rmse_lo_mm": [float(rlo[i - 1]) for i in show],
         "rmse_hi_mm": [float(rhi[i - 1]) for i in show],
         "rmse_coverage": coverage(rm_real[1:], rlo[1:], rhi[1:]),
+        "mean_real_mm": [float(mn_real[i - 1]) for i in show],
+        "mean_pred_mm": [float(mmed[i - 1]) for i in show],
+        "mean_lo_mm": [float(mlo[i - 1]) for i in show],
+        "mean_hi_mm": [float(mhi[i - 1]) for i in show],
+        "mean_coverage": coverage(mn_real[1:], mlo[1:], mhi[1:]),
+        "model_error_windows": int(pool.shape[0]) if train else 0,
+        "model_error_rate_mm_per_layer": float(np.sqrt(np.mean(pool ** 2))) if train else 0.0,
         "rmse_curve_diff_mm": float(np.sqrt(np.nanmean((rmed - rm_real)[1:] ** 2))),
         "final_rel_error": float(abs(rmed[-1] - rm_real[-1]) / rm_real[-1]),
         "segment_coverage": coverage(real[1:], slo[1:], shi[1:]),
@@ -190,7 +245,8 @@ def leave_one_out(runs: list[cal.RealRun], dh_nom: np.ndarray, base: PlantParams
         train = [r for r in runs if r is not held]
         fit = cal.fit_plant_full(train, dh_nom, training_base(train, dh_nom, base), window=window,
                                  max_nfev=max_nfev, interlayer_s=interlayer_s)
-        fig = predict_run(fit, held, dh_nom, draws=draws, level=level, seed=seed, interlayer_s=interlayer_s)
+        fig = predict_run(fit, held, dh_nom, draws=draws, level=level, seed=seed, interlayer_s=interlayer_s,
+                          train=train, window=window)
         fig["fit_rms_mm"] = fit.info["cost_rms_mm"]
         fig["nfev"] = fit.info["nfev"]
         cov = parameter_covariance(fit)
@@ -211,6 +267,7 @@ def loo_score(loo: dict) -> dict:
             "rmse_curve_diff_mm": float(np.mean([f["rmse_curve_diff_mm"] for f in v])),
             "final_rel_error": float(np.mean([f["final_rel_error"] for f in v])),
             "rmse_coverage": float(np.mean([f["rmse_coverage"] for f in v])),
+            "mean_coverage": float(np.mean([f["mean_coverage"] for f in v])),
             "segment_coverage": float(np.mean([f["segment_coverage"] for f in v]))}
 
 
@@ -275,7 +332,8 @@ def validate(data_dir: str | Path, laws: tuple[str, ...] = ("linear", "saturatin
         s = report["models"][law]["score"]
         out(f"{law}: leave-one-out per-segment RMS {s['segment_point_rms_mm']:.3f} mm, per-layer RMSE curve "
             f"diff {s['rmse_curve_diff_mm']:.3f} mm, final rel. error {100 * s['final_rel_error']:.0f} %, coverage "
-            f"per layer {s['rmse_coverage']:.2f}, per segment {s['segment_coverage']:.2f}")
+            f"per layer RMSE {s['rmse_coverage']:.2f}, mean {s['mean_coverage']:.2f}, per segment "
+            f"{s['segment_coverage']:.2f}")
     if profiles:
         base = dataclasses.replace(PlantParams(), hotness_law=laws[0])
         b = training_base(runs, dh_nom, base)
@@ -295,14 +353,17 @@ def markdown(report: dict) -> str:
                   f"difference {s['rmse_curve_diff_mm']:.3f} mm, final relative error "
                   f"{100 * s['final_rel_error']:.0f} %, {pct} % interval coverage per layer {s['rmse_coverage']:.2f}, "
                   f"per segment {s['segment_coverage']:.2f}", "",
-                  "| held out (fit on) | " + " | ".join(f"layer {i}" for i in SHOW_LAYERS)
-                  + " | coverage per layer / segment |",
-                  "|---|" + "---|" * (len(SHOW_LAYERS) + 1)]
+                  "| held out (fit on) | figure | " + " | ".join(f"layer {i}" for i in SHOW_LAYERS)
+                  + " | coverage (all layers) |",
+                  "|---|---|" + "---|" * (len(SHOW_LAYERS) + 1)]
         for k, f in m["loo"].items():
-            cells = [f"{p:.2f} [{lo:.2f}, {hi:.2f}] (real {r:.2f})" for p, lo, hi, r in
-                     zip(f["rmse_pred_mm"], f["rmse_lo_mm"], f["rmse_hi_mm"], f["rmse_real_mm"])]
-            lines.append(f"| {k} ({'+'.join(f['trained_on'])}) | " + " | ".join(cells)
-                         + f" | {f['rmse_coverage']:.2f} / {f['segment_coverage']:.2f} |")
+            for what, key, cov in (("RMS error", "rmse", "rmse_coverage"), ("mean error", "mean", "mean_coverage")):
+                cells = [f"{p:.2f} [{lo:.2f}, {hi:.2f}] (real {r:.2f})" for p, lo, hi, r in
+                         zip(f[f"{key}_pred_mm"], f[f"{key}_lo_mm"], f[f"{key}_hi_mm"], f[f"{key}_real_mm"])]
+                lines.append(f"| {k} ({'+'.join(f['trained_on'])}) | {what} | " + " | ".join(cells)
+                             + f" | {f[cov]:.2f} |")
+            lines.append(f"| {k} | per segment | point prediction RMS {f['segment_point_rms_mm']:.2f} mm, mean "
+                         f"interval width {f['segment_interval_width_mm']:.2f} mm | | | | | {f['segment_coverage']:.2f} |")
         lines += ["", "| held out | layers | real mean increment | predicted [interval] |", "|---|---|---|---|"]
         for k, f in m["loo"].items():
             for b in f["increment_blocks"]:
