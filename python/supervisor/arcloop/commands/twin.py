@@ -20,7 +20,7 @@
   ``--overwrite``; an existing file is never replaced without it) and prints the fit quality against the real runs and a
   cross-validation (fit on two builds, predict the third's per-layer RMS error).
 - ``arcloop twin validate --out DIR [--data DIR] [--law linear|saturating|both] [--draws 40] [--level 0.9]
-  [--max-evals 400] [--no-profiles]``: leave-one-run-out validation of the plant with bootstrap prediction
+  [--max-evals 400] [--sim-draws 20] [--no-profiles]``: leave-one-run-out validation of the plant with bootstrap prediction
   intervals (:mod:`arcloop.twin.validate`); writes ``DIR/validation.json`` and ``DIR/validation.md``
   (atomically). Exit 2 on a missing data folder or a bad CSV.
 """
@@ -83,6 +83,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     v.add_argument("--window", type=int, default=15, help="layers per windowed replay in the fits (default: 15)")
     v.add_argument("--max-evals", type=int, default=400, help="least-squares evaluations per fit (default: 400)")
     v.add_argument("--layers", type=int, default=None, help="only the first N layers of every run (quick checks)")
+    v.add_argument("--sim-draws", type=int, default=20, help="simulated builds of each held-out case with the "
+                   "controller in the loop (default: 20; 0: none)")
     v.add_argument("--no-profiles", action="store_true", help="skip the stand-off and inter-layer time refits")
 
 
@@ -290,7 +292,8 @@ def _run_validate(args: argparse.Namespace) -> int:
     laws = ("linear", "saturating") if args.law == "both" else (args.law,)
     try:
         report = validate(data, laws=laws, window=args.window, max_nfev=args.max_evals, draws=args.draws,
-                          level=args.level, profiles=not args.no_profiles, layers=args.layers)
+                          level=args.level, profiles=not args.no_profiles, layers=args.layers,
+                          sim_draws=args.sim_draws)
     except ValueError as e:
         print(f"arcloop twin validate: error: {e}", file=sys.stderr)
         return 2

@@ -146,7 +146,7 @@ def model_error_paths(pool: np.ndarray, layers: int, window: int, draws: int, rn
 
 def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws: int = 40, level: float = 0.9,
                 seed: int = 0, interlayer_s: float = cal.INTERLAYER_S, train: list[cal.RealRun] | None = None,
-                window: int = 15) -> dict:
+                window: int = 15, sim_draws: int = 0) -> dict:
     """The open-loop replay of ``held``'s commanded speeds through ``fit``'s plant, with bootstrap intervals
     (model error from the windowed replay of ``train``; none without it)."""
     rng = np.random.default_rng(seed)
@@ -177,6 +177,20 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
                        "pred_mm": float(b_med), "lo_mm": float(b_lo), "hi_mm": float(b_hi)})
     d_seg = (point - real)[1:]
     show = [i for i in SHOW_LAYERS if i <= held.layers]
+    sim = {}
+    if sim_draws:
+        # the held-out case built by the twin with the controller in the loop (in process), one parameter
+        # draw and seed per build: what a closed-loop run's RMS error is predicted to be
+        from arcloop.experiments.paper_cases import CASES_OF_RUN, run_case
+
+        curves = np.stack([run_case(CASES_OF_RUN[held.short], layers=held.layers, params=cal.params_from_x(x, base),
+                                    seed=seed + k).rmse_mm[:held.layers] for k, x in enumerate(xs[:sim_draws])])
+        clo, cmed, chi = interval(curves, level)
+        nl = min(curves.shape[1], rm_real.size)
+        sim = {"sim_draws": int(sim_draws), "sim_rmse_pred_mm": [float(cmed[i - 1]) for i in show],
+               "sim_rmse_lo_mm": [float(clo[i - 1]) for i in show], "sim_rmse_hi_mm": [float(chi[i - 1]) for i in show],
+               "sim_rmse_coverage": coverage(rm_real[1:nl], clo[1:nl], chi[1:nl]),
+               "sim_rmse_curve_diff_mm": float(np.sqrt(np.nanmean((cmed[:nl] - rm_real[:nl])[1:] ** 2)))}
     return {
         "held_out": held.short, "trained_on": fit.info["runs"], "draws": int(draws), "level": level,
         "rmse_layers": show,
@@ -198,6 +212,7 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
         "segment_point_rms_mm": float(np.sqrt(np.nanmean(d_seg ** 2))),
         "segment_interval_width_mm": float(np.nanmean((shi - slo)[1:])),
         "increment_blocks": blocks,
+        **sim,
         "increment_coverage": coverage(np.array([b["real_mm"] for b in blocks]),
                                        np.array([b["lo_mm"] for b in blocks]), np.array([b["hi_mm"] for b in blocks])),
     }
@@ -238,7 +253,7 @@ def read_ir_mean(data_dir: Path, name: str) -> np.ndarray | None:
 
 def leave_one_out(runs: list[cal.RealRun], dh_nom: np.ndarray, base: PlantParams, window: int = 15,
                   max_nfev: int = 400, draws: int = 40, level: float = 0.9, seed: int = 0,
-                  interlayer_s: float = cal.INTERLAYER_S) -> dict:
+                  interlayer_s: float = cal.INTERLAYER_S, sim_draws: int = 0) -> dict:
     """Fit on all runs but one, predict that one; for each run. Returns {held: figures}."""
     out = {}
     for held in runs:
@@ -246,7 +261,7 @@ def leave_one_out(runs: list[cal.RealRun], dh_nom: np.ndarray, base: PlantParams
         fit = cal.fit_plant_full(train, dh_nom, training_base(train, dh_nom, base), window=window,
                                  max_nfev=max_nfev, interlayer_s=interlayer_s)
         fig = predict_run(fit, held, dh_nom, draws=draws, level=level, seed=seed, interlayer_s=interlayer_s,
-                          train=train, window=window)
+                          train=train, window=window, sim_draws=sim_draws)
         fig["fit_rms_mm"] = fit.info["cost_rms_mm"]
         fig["nfev"] = fit.info["nfev"]
         cov = parameter_covariance(fit)
@@ -267,6 +282,8 @@ def loo_score(loo: dict) -> dict:
             "rmse_curve_diff_mm": float(np.mean([f["rmse_curve_diff_mm"] for f in v])),
             "final_rel_error": float(np.mean([f["final_rel_error"] for f in v])),
             "rmse_coverage": float(np.mean([f["rmse_coverage"] for f in v])),
+            "sim_rmse_curve_diff_mm": float(np.mean([f.get("sim_rmse_curve_diff_mm", np.nan) for f in v])),
+            "sim_rmse_coverage": float(np.mean([f.get("sim_rmse_coverage", np.nan) for f in v])),
             "mean_coverage": float(np.mean([f["mean_coverage"] for f in v])),
             "segment_coverage": float(np.mean([f["segment_coverage"] for f in v]))}
 
@@ -296,7 +313,7 @@ def dwell_sensitivity(runs: list[cal.RealRun], dh_nom: np.ndarray, base: PlantPa
 
 def validate(data_dir: str | Path, laws: tuple[str, ...] = ("linear", "saturating"), window: int = 15,
              max_nfev: int = 400, draws: int = 40, level: float = 0.9, profiles: bool = True,
-             layers: int | None = None, out=print) -> dict:
+             layers: int | None = None, sim_draws: int = 20, out=print) -> dict:
     """The whole validation (see the module docstring). ``layers``: only the first n layers (tests)."""
     data_dir = Path(data_dir)
     runs = cal.read_runs(data_dir)
@@ -308,7 +325,8 @@ def validate(data_dir: str | Path, laws: tuple[str, ...] = ("linear", "saturatin
                     "segments_per_speed_bin": speed_coverage(runs), "models": {}}
     for law in laws:
         base = dataclasses.replace(PlantParams(), hotness_law=law)
-        loo = leave_one_out(runs, dh_nom, base, window=window, max_nfev=max_nfev, draws=draws, level=level)
+        loo = leave_one_out(runs, dh_nom, base, window=window, max_nfev=max_nfev, draws=draws, level=level,
+                            sim_draws=min(sim_draws, draws))
         full = cal.fit_plant_full(runs, dh_nom, training_base(runs, dh_nom, base), window=window, max_nfev=max_nfev)
         cov = parameter_covariance(full)
         arc = {r.short: float(np.median(np.sum(cal.SEGMENT_LENGTH_MM / r.speed[1:], axis=1))) for r in runs}
@@ -362,6 +380,11 @@ def markdown(report: dict) -> str:
                          zip(f[f"{key}_pred_mm"], f[f"{key}_lo_mm"], f[f"{key}_hi_mm"], f[f"{key}_real_mm"])]
                 lines.append(f"| {k} ({'+'.join(f['trained_on'])}) | {what} | " + " | ".join(cells)
                              + f" | {f[cov]:.2f} |")
+            if "sim_rmse_pred_mm" in f:
+                cells = [f"{p:.2f} [{lo:.2f}, {hi:.2f}] (real {r:.2f})" for p, lo, hi, r in
+                         zip(f["sim_rmse_pred_mm"], f["sim_rmse_lo_mm"], f["sim_rmse_hi_mm"], f["rmse_real_mm"])]
+                lines.append(f"| {k} | RMS error, simulated build ({f['sim_draws']}) | " + " | ".join(cells)
+                             + f" | {f['sim_rmse_coverage']:.2f} |")
             lines.append(f"| {k} | per segment | point prediction RMS {f['segment_point_rms_mm']:.2f} mm, mean "
                          f"interval width {f['segment_interval_width_mm']:.2f} mm | | | | | {f['segment_coverage']:.2f} |")
         lines += ["", "| held out | layers | real mean increment | predicted [interval] |", "|---|---|---|---|"]
