@@ -106,17 +106,40 @@ def test_parameters_at_a_bound_or_held_are_not_drawn():
     assert np.all(xs >= cal.LO) and np.all(xs <= cal.HI) and np.ptp(xs[:, 1]) > 0
 
 
+def test_window_drifts_recover_a_known_increment_bias():
+    """A 'real' run that is the plant's own free replay plus 0.02 mm more per layer: every window of the
+    windowed replay drifts by exactly 0.02 mm/layer on every segment."""
+    run = cal.read_run(FIX / "closed_loop_cold_model.csv")
+    run = cal.RealRun(run.name, run.speed[:40], run.error[:40], run.direction[:40])
+    p = dataclasses.replace(PlantParams(tau_s=800.0, hot_energy_j=4e5, reflow=0.1, start_deficit=0.5),
+                            samples_per_segment=4, measurement=MeasurementNoise(0, 0, 1, 0, 0.3, 0.8, 0.0))
+    dh = np.full(N, 1.7)
+    free = cal.replay(p, run, dh)
+    fake = cal.RealRun(run.name, run.speed, free + 0.02 * np.arange(40)[:, None], run.direction)
+    pool = val.window_drifts(p, [fake], dh, window=15)
+    assert pool.shape == (3, N)
+    np.testing.assert_allclose(pool, 0.02, atol=1e-9)
+    paths = val.model_error_paths(pool, 40, 15, 3, np.random.default_rng(0))
+    np.testing.assert_array_equal(paths[0], 0.0)
+    np.testing.assert_allclose(paths[1, :, 0], 0.02 * np.arange(40), atol=1e-9)
+
+
 def test_leave_one_out_on_the_real_fixtures_small():
     """A small leave-one-out (14 layers, 2 evaluations per fit, 4 draws): every run held out once, every
     figure with an interval around its median, the speed bins count every segment."""
-    r = val.validate(FIX, laws=("linear",), max_nfev=2, draws=4, profiles=False, layers=14, out=lambda *_: None)
+    r = val.validate(FIX, laws=("linear",), max_nfev=2, draws=4, profiles=False, layers=14, sim_draws=2,
+                     out=lambda *_: None)
     loo = r["models"]["linear"]["loo"]
     assert sorted(loo) == ["CC", "CH", "OH"]
     for k, f in loo.items():
         assert f["trained_on"] == [s for s in ("OH", "CC", "CH") if s != k]
         assert f["rmse_layers"] == [10]
         assert f["rmse_lo_mm"][0] <= f["rmse_pred_mm"][0] <= f["rmse_hi_mm"][0]
+        assert f["mean_lo_mm"][0] <= f["mean_pred_mm"][0] <= f["mean_hi_mm"][0]
+        assert f["sim_rmse_lo_mm"][0] <= f["sim_rmse_pred_mm"][0] <= f["sim_rmse_hi_mm"][0]
         assert 0.0 <= f["rmse_coverage"] <= 1.0 and 0.0 <= f["segment_coverage"] <= 1.0
+        # the model-error pool: one drift row per window of the two training runs (14 layers: one each)
+        assert f["model_error_windows"] == 2 and f["model_error_rate_mm_per_layer"] > 0
         assert sum(c["n"] for c in f["one_step_by_speed"]) == int(np.isfinite(
             cal.read_run(FIX / f"{next(n for n, s in cal.SHORT.items() if s == k)}.csv").error[1:14]).sum())
     # the open-loop build stays in 4-12 mm/s; only the closed-loop ones reach 3-4 and 12-17 mm/s

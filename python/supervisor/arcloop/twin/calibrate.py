@@ -19,6 +19,10 @@ Method
 - Measurement noise from the layer-to-layer differences of the height error: independent
   measurement noise ``n`` makes ``cov(de_i, de_{i+1}) = -var(n)``; its per-layer common part,
   its correlation along the path and the white part come from the same covariances.
+- Hotness: no hand cap (``PlantParams.hotness_law``); the heat balance of the lumped model bounds it
+  (``plant.steady_hotness``). The data carry no clock, so the time between layers is assumed
+  (``INTERLAYER_S``); ``arcloop twin validate`` refits at other values and holds the fit to
+  leave-one-run-out prediction with intervals.
 - The cold calibration pairs are refitted robustly (Theil-Sen on logs: the failed
   5 mm/s -> 0.16 mm bead does not drag it) and compared with the published cold model.
 """
@@ -31,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from arcloop.twin.plant import COLD, HOT, MeasurementNoise, Plant, PlantParams
+from arcloop.twin.plant import COLD, HOT, MeasurementNoise, Plant, PlantParams, steady_hotness
 
 log = logging.getLogger("arcloop.twin.calibrate")
 
@@ -391,8 +395,10 @@ def calibrate(data_dir: str | Path, base: PlantParams | None = None, window: int
         f"at arc stop {params.measurement.stop_bias_mm:.3f} mm")
     for r in runs:
         w = replay_hotness(params, r, dh_nom)
+        arc_s = float(np.median(np.sum(SEGMENT_LENGTH_MM / r.speed[1:], axis=1)))
         out(f"  {r.short}: hotness w after layer 5 {w[4]:.2f}, 20 {w[19]:.2f}, {r.layers} {w[-1]:.2f} "
-            "(0 = cold model, 1 = hot model)")
+            f"(0 = cold model, 1 = hot model); steady state of heat in and out at its median layer "
+            f"({arc_s:.0f} s arc, {INTERLAYER_S:.0f} s between layers) {steady_hotness(params, arc_s, INTERLAYER_S):.2f}")
     report["fit"] = info
     params, report["noise_by_simulation"] = tune_noise_by_simulation(params, runs, bead_mm, float(np.mean(dh_nom)),
                                                                      out)

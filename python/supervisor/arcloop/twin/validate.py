@@ -118,9 +118,10 @@ def window_drifts(params: PlantParams, runs: list[cal.RealRun], dh_nom: np.ndarr
     for r in runs:
         d = r.error - cal.replay(p, r, dh_nom, window=window, interlayer_s=interlayer_s)
         for start in range(0, r.layers, window):
-            # the window's layers start..start+window-1 grow from the surface reset at layer start-1
-            lo = max(start - 1, 0)
-            blk = d[lo:start + window]
+            # the window's layers start..start+window-1 grow from the surface reset to the measured one at
+            # layer start-1 (layer 0 for the first window), where the difference is 0 by construction
+            blk = d[start:start + window] if start == 0 else np.vstack([np.zeros((1, d.shape[1])),
+                                                                       d[start:start + window]])
             if blk.shape[0] < 4:
                 continue
             t = np.arange(blk.shape[0], dtype=float) - (blk.shape[0] - 1) / 2
@@ -160,6 +161,7 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
     sims = sims + model_error_paths(pool, held.layers, window, draws, rng)
     real = held.error
     rm_real, rm_sims = cal.per_layer_rmse(real), np.sqrt(np.nanmean(sims ** 2, axis=2))
+    rm_point = cal.per_layer_rmse(point)
     rlo, rmed, rhi = interval(rm_sims, level)
     slo, _, shi = interval(sims, level)
     mn_real, mn_sims = np.nanmean(real, axis=1), np.nanmean(sims, axis=2)
@@ -198,6 +200,8 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
         "rmse_pred_mm": [float(rmed[i - 1]) for i in show],
         "rmse_lo_mm": [float(rlo[i - 1]) for i in show],
         "rmse_hi_mm": [float(rhi[i - 1]) for i in show],
+        "rmse_point_mm": [float(rm_point[i - 1]) for i in show],
+        "final_rel_error_point": float(abs(rm_point[-1] - rm_real[-1]) / rm_real[-1]),
         "rmse_coverage": coverage(rm_real[1:], rlo[1:], rhi[1:]),
         "mean_real_mm": [float(mn_real[i - 1]) for i in show],
         "mean_pred_mm": [float(mmed[i - 1]) for i in show],
@@ -281,6 +285,7 @@ def loo_score(loo: dict) -> dict:
     return {"segment_point_rms_mm": float(np.mean([f["segment_point_rms_mm"] for f in v])),
             "rmse_curve_diff_mm": float(np.mean([f["rmse_curve_diff_mm"] for f in v])),
             "final_rel_error": float(np.mean([f["final_rel_error"] for f in v])),
+            "final_rel_error_point": float(np.mean([f["final_rel_error_point"] for f in v])),
             "rmse_coverage": float(np.mean([f["rmse_coverage"] for f in v])),
             "sim_rmse_curve_diff_mm": float(np.mean([f.get("sim_rmse_curve_diff_mm", np.nan) for f in v])),
             "sim_rmse_coverage": float(np.mean([f.get("sim_rmse_coverage", np.nan) for f in v])),
@@ -375,6 +380,8 @@ def markdown(report: dict) -> str:
                   + " | coverage (all layers) |",
                   "|---|---|" + "---|" * (len(SHOW_LAYERS) + 1)]
         for k, f in m["loo"].items():
+            lines.append(f"| {k} ({'+'.join(f['trained_on'])}) | RMS error, point (noise-free replay) | "
+                         + " | ".join(f"{x:.2f}" for x in f["rmse_point_mm"]) + " | |")
             for what, key, cov in (("RMS error", "rmse", "rmse_coverage"), ("mean error", "mean", "mean_coverage")):
                 cells = [f"{p:.2f} [{lo:.2f}, {hi:.2f}] (real {r:.2f})" for p, lo, hi, r in
                          zip(f[f"{key}_pred_mm"], f[f"{key}_lo_mm"], f[f"{key}_hi_mm"], f[f"{key}_real_mm"])]
