@@ -122,6 +122,14 @@ def test_window_drifts_recover_a_known_increment_bias():
     paths = val.model_error_paths(pool, 40, 15, 3, np.random.default_rng(0))
     np.testing.assert_array_equal(paths[0], 0.0)
     np.testing.assert_allclose(paths[1, :, 0], 0.02 * np.arange(40), atol=1e-9)
+    # the plant's own noisy replay as the 'real' run: its drift is noise the bootstrap draws already,
+    # so the de-noised pool is mostly gone (the noise share is itself estimated from 4 noisy replays)
+    noisy = dataclasses.replace(p, bead_noise_log_sigma=0.08, measurement=MeasurementNoise(0.05, 0.15, 1, 0.08))
+    full = cal.read_run(FIX / "closed_loop_cold_model.csv")
+    own = cal.RealRun(full.name, full.speed, cal.replay(noisy, full, dh, noise=True, seed=5), full.direction)
+    raw = val.window_drifts(noisy, [own], dh, window=15)
+    shrunk = val.window_drifts(noisy, [own], dh, window=15, denoise=True)
+    assert np.sqrt(np.mean(shrunk ** 2)) < 0.6 * np.sqrt(np.mean(raw ** 2))
 
 
 def test_leave_one_out_on_the_real_fixtures_small():

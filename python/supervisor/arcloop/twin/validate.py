@@ -14,7 +14,9 @@ Method
   training runs' windowed-replay errors drift within a window (the model's increment is off by a
   little per layer, differently in each stretch of a build); the per-segment drift rates (mm/layer) of
   every training window are a pool, and every ``window`` layers of the held-out replay add the drift of
-  a window drawn from it (a block bootstrap of the residuals, along-path correlation kept). The interval of a
+  a window drawn from it (a block bootstrap of the residuals, along-path correlation kept), the pool
+  shrunk by the share of its mean square that the plant's own noise gives (measured the same way on
+  the plant's noisy replays of the training runs: that noise is drawn in (2) already). The interval of a
   figure is the ``(1-level)/2`` and ``(1+level)/2`` quantiles over the draws; the coverage is the
   fraction of the held-out real figures inside their intervals (per layer, per layer and segment).
 - One-step-ahead increments by speed: the plant restarted from the measured heights every layer
@@ -41,6 +43,7 @@ SPEED_BINS = (3.0, 4.0, 5.0, 7.0, 9.0, 12.0, 17.01)
 SHOW_LAYERS = (10, 25, 50, 75, 105)
 BEAD_PRIOR_MM = 0.2     # bead noise per layer when the open-loop build (its only estimator) is held out
 STANDOFF_INDEX = cal.FIT_NAMES.index("standoff_loss_per_mm")
+NOISE_DRAWS = 4         # noisy replays per training run that measure the noise share of the drift pool
 
 
 def parameter_covariance(fit: cal.FitResult, robust: bool = True) -> np.ndarray:
@@ -110,9 +113,28 @@ def training_base(train: list[cal.RealRun], dh_nom: np.ndarray, base: PlantParam
 
 
 def window_drifts(params: PlantParams, runs: list[cal.RealRun], dh_nom: np.ndarray, window: int,
-                  interlayer_s: float = cal.INTERLAYER_S) -> np.ndarray:
+                  interlayer_s: float = cal.INTERLAYER_S, denoise: bool = False,
+                  seed: int = 0) -> np.ndarray:
     """Per-segment drift rates (mm/layer) of the real-minus-twin height error within every window of the
-    windowed replay of ``runs`` (rows: windows, columns: segments; least-squares slopes)."""
+    windowed replay of ``runs`` (rows: windows, columns: segments; least-squares slopes).
+
+    denoise: the plant's own bead and measurement noise drift too (and the bootstrap draws them
+    already): the same rates are measured on the plant's noisy replays of ``runs`` in place of the
+    real data, and the pool is shrunk by sqrt(1 - their mean square / the real one's)."""
+    pool = _drifts(params, runs, dh_nom, window, interlayer_s)
+    if not denoise:
+        return pool
+    p = dataclasses.replace(params, samples_per_segment=4)
+    fakes = [cal.RealRun(r.name, r.speed, cal.replay(p, r, dh_nom, noise=True, seed=seed + 1000 + 10 * i + k,
+                                                     interlayer_s=interlayer_s), r.direction)
+             for i, r in enumerate(runs) for k in range(NOISE_DRAWS)]
+    noise = _drifts(params, fakes, dh_nom, window, interlayer_s)
+    share = float(np.mean(noise ** 2) / max(float(np.mean(pool ** 2)), 1e-12))
+    return pool * float(np.sqrt(max(0.0, 1.0 - share)))
+
+
+def _drifts(params: PlantParams, runs: list[cal.RealRun], dh_nom: np.ndarray, window: int,
+            interlayer_s: float) -> np.ndarray:
     p = dataclasses.replace(params, samples_per_segment=4)
     rows = []
     for r in runs:
@@ -157,7 +179,8 @@ def predict_run(fit: cal.FitResult, held: cal.RealRun, dh_nom: np.ndarray, draws
     point = cal.replay(base, held, dh_nom, window=None, interlayer_s=interlayer_s)
     sims = np.stack([cal.replay(cal.params_from_x(x, base), held, dh_nom, window=None, noise=True, seed=seed + k,
                                 interlayer_s=interlayer_s) for k, x in enumerate(xs)])
-    pool = window_drifts(fit.params, train, dh_nom, window, interlayer_s) if train else np.zeros((1, dh_nom.size))
+    pool = (window_drifts(fit.params, train, dh_nom, window, interlayer_s, denoise=True, seed=seed) if train
+            else np.zeros((1, dh_nom.size)))
     sims = sims + model_error_paths(pool, held.layers, window, draws, rng)
     real = held.error
     rm_real, rm_sims = cal.per_layer_rmse(real), np.sqrt(np.nanmean(sims ** 2, axis=2))
