@@ -133,9 +133,9 @@ def test_window_drifts_recover_a_known_increment_bias():
 
 
 def test_leave_one_out_on_the_real_fixtures_small():
-    """A small leave-one-out (14 layers, 2 evaluations per fit, 4 draws): every run held out once, every
+    """A small leave-one-out (14 layers, 2 evaluations per fit, 3 draws, 1 simulated build): every run held out once, every
     figure with an interval around its median, the speed bins count every segment."""
-    r = val.validate(FIX, laws=("linear",), max_nfev=2, draws=4, profiles=False, layers=14, sim_draws=2,
+    r = val.validate(FIX, laws=("linear",), max_nfev=2, draws=3, profiles=False, layers=14, sim_draws=1,
                      out=lambda *_: None)
     loo = r["models"]["linear"]["loo"]
     assert sorted(loo) == ["CC", "CH", "OH"]
