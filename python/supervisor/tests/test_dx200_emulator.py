@@ -502,3 +502,27 @@ def test_movl_moves_the_torch_on_a_straight_line(tmp_path, interpolation):
         assert np.allclose(along, [p.fraction for p in mid], atol=1e-4)     # constant speed along the line
     else:
         assert max(dev) > 1.0
+
+
+def test_motion_arc_time_counts_motion_and_arc_not_the_dwell(tmp_path, layer):
+    """The controller time speedup_over_real_time counts: every motion step's duration (the welding moves,
+    the approach and retract), not the layer job's TIMER dwell before the arc nor the time between jobs."""
+    import dataclasses
+
+    lj, _ = layer
+    written = write_layer_job(dataclasses.replace(lj, dwell_s=3.0))
+    with Dx200Emulator(time_scale=200.0, jobs_dir=tmp_path / "JOB") as emu:
+        segs = []
+        emu.on_segment(segs.append)
+        c = _client(emu)
+        for f, text in written.files.items():
+            c.upload_job(f, text)
+        with c:
+            c.svon(True)
+            _run(c, written.main, timeout_s=60)
+        ends = [s for s in segs if s.kind == "end"]
+        motion = sum(s.duration_s for s in ends if s.op != "TIMER")
+        dwell = sum(s.duration_s for s in ends if s.op == "TIMER")
+        assert dwell == pytest.approx(3.0, abs=1e-9) and motion > 10.0
+        assert emu.motion_arc_time == pytest.approx(motion, abs=1e-6)
+        assert emu.sim_time >= motion + dwell - 1e-6

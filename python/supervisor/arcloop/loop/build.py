@@ -228,8 +228,12 @@ class Build:
                 # over every session of the build (a resumed twin's controller clock starts again at 0)
                 sim_s = float(store.meta("sim_s", 0.0)) + float(tst["sim_time_s"])
                 store.set_meta("sim_s", sim_s)
+                # the speed-up counts the controller's arc-on and motion time (docs/results.md, "The demo"):
+                # a dwell (TIMER with the arc off) runs as fast as the host allows and is not counted
+                active_s = float(store.meta("motion_arc_s", 0.0)) + float(tst.get("motion_arc_time_s", 0.0))
+                store.set_meta("motion_arc_s", active_s)
                 total_wall = float(store.meta("wall_s", 0.0))
-                store.set_meta("speedup_over_real_time", sim_s / total_wall if total_wall > 0 else None)
+                store.set_meta("speedup_over_real_time", active_s / total_wall if total_wall > 0 else None)
             except Exception as e:
                 log.warning("no final twin status: %s", e)
 

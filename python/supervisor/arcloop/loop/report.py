@@ -104,6 +104,9 @@ def summarize(store: BuildStore, data: dict[str, Any] | None = None) -> dict[str
         "frames_processed": meta("frames_processed", 0),
         "jobs_sent": sum(1 for ev in store.events("job_sent")),
         "speedup_over_real_time": meta("speedup_over_real_time", None),
+        # the twin's controller time (s): all of it, and the arc-on + motion part the speed-up counts
+        "controller_time_s": meta("sim_s", None),
+        "motion_arc_time_s": meta("motion_arc_s", None),
         "pauses": [ev["message"] for ev in store.events("pause")],
         "dry_run": bool((meta("options", {}) or {}).get("dry_run", False)),
         "aborted_jobs": [{"layer": ev["layer"], "reason": ev["message"]} for ev in store.events("layer_aborted")],

@@ -31,6 +31,9 @@ class ControllerState:
     job_name: str = ""             #: the job executing, or the one that last executed (RJSEQ)
     job_line: int = 0              #: its line (NOP = 0): after a normal end the main job's END line
     job_step: int = 0              #: its motion step
+    #: controller time (s) with a motion step under way or the arc on: what ``speedup_over_real_time``
+    #: counts (a TIMER with the arc off -- a dwell, an interpass wait -- and time between jobs are not)
+    motion_arc_s: float = 0.0
 
     @property
     def held(self) -> bool:

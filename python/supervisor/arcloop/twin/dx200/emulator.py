@@ -149,6 +149,11 @@ class Dx200Emulator:
         return self._state.sim_time
 
     @property
+    def motion_arc_time(self) -> float:
+        """Controller time (s) with a motion step under way or the arc on (dwell and idle time not counted)."""
+        return self._state.motion_arc_s
+
+    @property
     def gate(self) -> Callable[[float], None] | None:
         """Optional ``gate(t)``: called by the clock thread before controller time advances to t; it may
         block (the twin's camera uses it so that no frame is skipped)."""

@@ -158,6 +158,8 @@ class JobInterpreter:
         t_end = s.sim_time + dt
         if self._starting and s.running:
             self._starting = False    # this step starts the job: RUNNING goes out before anything executes
+            if s.arc_on:              # a resumed weld: the arc burns while the job restarts
+                s.motion_arc_s += dt
             s.sim_time = t_end
             return
         guard = 0
@@ -171,6 +173,8 @@ class JobInterpreter:
             if st is not None:
                 remaining = st.duration - st.elapsed
                 avail = t_end - s.sim_time
+                if st.op != "TIMER" or s.arc_on:   # motion, or a TIMER with the arc on (a crater fill)
+                    s.motion_arc_s += max(min(remaining, avail), 0.0)
                 if remaining > avail:
                     st.elapsed += avail
                     s.sim_time = t_end
@@ -220,6 +224,8 @@ class JobInterpreter:
                 self._return()
                 continue
             frame.pc += 1
+        if s.arc_on and t_end > s.sim_time:   # the arc on with no step under way (the loop stopped)
+            s.motion_arc_s += t_end - s.sim_time
         s.sim_time = t_end
 
     def raise_alarm(self, text: str) -> None:

@@ -1,0 +1,138 @@
+#!/usr/bin/env python3
+"""CPU seconds per process of one twin build: the supervisor, the daemon and the twin cell.
+
+Runs ``arcloop build PART --cell twin --no-live --json ...`` and samples ``/proc/<pid>/stat`` (user +
+system time) of the supervisor and of its children (the daemon ``arcloopd``, the twin ``arcloop twin``)
+every 50 ms; a process's figure is its last sample before it exits (so up to 50 ms of CPU at its end
+can be missed). Prints the build's JSON line figures (speed-up, RMS errors) and, per process, CPU
+seconds and CPU seconds per controller second of arc-on + motion time.
+
+    .venv/bin/python bench/build_cpu.py --layers 10 [--time-scale 100] [-- extra build args]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_s(pid: int) -> float | None:
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(f[11]) + int(f[12])) / TICK      # utime, stime (fields 14, 15)
+
+
+def threads_cpu(pid: int) -> dict[int, tuple[str, float]]:
+    """(name, CPU seconds) per thread id of ``pid``."""
+    out: dict[int, tuple[str, float]] = {}
+    try:
+        tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    except OSError:
+        return out
+    for task in tasks:
+        try:
+            raw = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = raw[raw.index("(") + 1:raw.rindex(")")]
+        f = raw.rsplit(")", 1)[1].split()
+        out[int(task.name)] = (name, (int(f[11]) + int(f[12])) / TICK)
+    return out
+
+
+def children(pid: int) -> list[int]:
+    out: list[int] = []
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            out += [int(c) for c in (task / "children").read_text().split()]
+    except OSError:
+        pass
+    return out
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def role(cmd: str) -> str:
+    if "arcloopd" in cmd:
+        return "daemon"
+    if " twin " in cmd:
+        return "twin"
+    return cmd.split(" ")[0].rsplit("/", 1)[-1] or "?"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--part", default="config/parts/bent_tube_45_lab_seam.yaml")
+    ap.add_argument("--layers", type=int, default=10, help="layers to build (0: all)")
+    ap.add_argument("--time-scale", type=float, default=100.0)
+    ap.add_argument("--out", type=Path, default=None, help="build folder (default: a temporary one)")
+    ap.add_argument("--threads", action="store_true", help="also CPU seconds per thread name (the 8 largest)")
+    ap.add_argument("extra", nargs="*", help="more arguments for arcloop build (after --)")
+    a = ap.parse_args()
+    tmp = None
+    out = a.out
+    if out is None:
+        tmp = tempfile.TemporaryDirectory(prefix="arcloop-build-cpu-")
+        out = Path(tmp.name) / "build"
+    cmd = [sys.executable, "-m", "arcloop", "build", a.part, "--model", "hot", "--cell", "twin", "--no-live",
+           "--json", "--out", str(out), "--time-scale", str(a.time_scale)]
+    if a.layers:
+        cmd += ["--layers", str(a.layers)]
+    cmd += a.extra
+    t0 = time.monotonic()
+    sup = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True)
+    last: dict[int, tuple[str, float]] = {}
+    per_thread: dict[int, dict[int, tuple[str, float]]] = {}   # pid -> tid -> last (name, CPU s)
+    while sup.poll() is None:
+        for pid in [sup.pid] + children(sup.pid):
+            c = cpu_s(pid)
+            if c is not None:
+                name = last[pid][0] if pid in last else (role(cmdline(pid)) if pid != sup.pid else "supervisor")
+                last[pid] = (name, c)
+                per_thread.setdefault(pid, {}).update(threads_cpu(pid))
+        time.sleep(0.05)
+    wall = time.monotonic() - t0
+    lines = [ln for ln in sup.stdout.read().splitlines() if ln.startswith("{")]
+    res = json.loads(lines[-1]) if lines else {}
+    rep = {}
+    try:
+        rep = json.loads((out / "report.json").read_text())
+    except OSError:
+        pass
+    sim = rep.get("controller_time_s")
+    print(f"build: rc {sup.returncode}, {res.get('layers')} layers, wall {wall:.1f} s, speed-up "
+          f"{res.get('speedup_over_real_time')}, final {res.get('final_rmse_mm')} mm, max {res.get('max_rmse_mm')} mm")
+    total = 0.0
+    for pid, (name, c) in sorted(last.items(), key=lambda kv: kv[1][0]):
+        total += c
+        per = f", {c / sim * 1000:.1f} ms per controller s" if sim else ""
+        print(f"  {name:10s} pid {pid}: {c:7.2f} CPU s{per}")
+        if a.threads:
+            names: dict[str, float] = {}
+            for tn, tc in per_thread.get(pid, {}).values():
+                names[tn] = names.get(tn, 0.0) + tc
+            for tn, tc in sorted(names.items(), key=lambda kv: -kv[1])[:8]:
+                print(f"      {tn:18s} {tc:7.2f} CPU s")
+    print(f"  {'total':10s}          {total:7.2f} CPU s over {wall:.1f} s wall ({total / wall:.2f} cores)")
+    if tmp is not None:
+        tmp.cleanup()
+    return sup.returncode
+
+
+if __name__ == "__main__":
+    sys.exit(main())
