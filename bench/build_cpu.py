@@ -70,9 +70,9 @@ def cmdline(pid: int) -> str:
 def role(cmd: str) -> str:
     if "arcloopd" in cmd:
         return "daemon"
-    if " twin " in cmd:
+    if " -m arcloop twin " in cmd:
         return "twin"
-    return cmd.split(" ")[0].rsplit("/", 1)[-1] or "?"
+    return "?"
 
 
 def main() -> int:
@@ -102,7 +102,9 @@ def main() -> int:
         for pid in [sup.pid] + children(sup.pid):
             c = cpu_s(pid)
             if c is not None:
-                name = last[pid][0] if pid in last else (role(cmdline(pid)) if pid != sup.pid else "supervisor")
+                # the role from the command line once the child has exec'd (before, it is the supervisor's)
+                known = pid in last and last[pid][0] in ("daemon", "twin", "supervisor")
+                name = last[pid][0] if known else (role(cmdline(pid)) if pid != sup.pid else "supervisor")
                 last[pid] = (name, c)
                 per_thread.setdefault(pid, {}).update(threads_cpu(pid))
         time.sleep(0.05)

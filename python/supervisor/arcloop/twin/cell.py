@@ -291,11 +291,13 @@ class TwinCell:
         self.frames_sent = 0
         self.frames_dropped = 0
         self._stop = threading.Event()
-        self._clock = threading.Condition()
-        self._target = 0.0            # controller time the emulator wants to reach
-        self._next_frame_t = 0.0      # controller time of the next frame
+        self._next_frame_t = 0.0      # controller time of the next frame (the camera's instants on the clock)
+        self._period = 1.0 / settings.fps
+        self._frame_lock = threading.Lock()   # held while a frame is taken or published (stop() waits for it)
+        self._pending: list[tuple[bytes, bytes | None]] = []   # frames taken in this clock step, not yet published
+        #: the camera no longer holds the clock through a gate (it takes its frames on the clock's thread):
+        #: kept in twin/status, always 0
         self.camera_stalls = 0
-        self._thread: threading.Thread | None = None
         self._decls: list[Any] = []
         self._pub = None
         #: the GigE Vision camera the frames also go to (camera.source.kind genicam), else None
@@ -531,9 +533,7 @@ class TwinCell:
             self.emu.stop_state_stream()
         elif kind == "camera-loss":
             self._camera_lost = True
-            self.emu.gate = None          # the clock no longer waits for a camera that is gone
-            with self._clock:
-                self._clock.notify_all()
+            self.emu.instants = None      # the clock no longer stops for a camera that is gone
 
     def _refuse_upload(self, file_name: str) -> str | None:
         name = file_name[:-4] if file_name.upper().endswith(".JBI") else file_name
@@ -573,51 +573,58 @@ class TwinCell:
         return Scene(t_ns=int(round(t * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
                      job_line=int(line), layer=-1 if layer is None else int(layer))
 
-    def _gate(self, target: float) -> None:
-        """The emulator's clock asks to advance to `target`: wait until every frame before it is taken."""
-        if self._camera_lost:
-            return
-        with self._clock:
-            self._target = target
-            self._clock.notify_all()
-            deadline = time.monotonic() + 2.0  # a stuck camera must not freeze the controller
-            while self._next_frame_t <= target and not self._stop.is_set():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    self.camera_stalls += 1
-                    break
-                self._clock.wait(left)
+    # The camera's instants on the emulator's clock (arcloop.twin.dx200.state_stream.Instants): the clock
+    # stops at every frame time while a job runs and the frame is taken there, on the clock's thread. The
+    # controller stands still until the frame is published (the Zenoh publication blocks when the daemon
+    # falls behind), so the twin runs as fast as its slowest part, never faster than --time-scale, and no
+    # frame is skipped.
+    def next_instant(self) -> float:
+        return self._next_frame_t
 
-    def _camera_loop(self) -> None:
-        period = 1.0 / self.s.fps
-        while not self._stop.is_set():
-            with self._clock:
-                while self._target < self._next_frame_t and not self._stop.is_set():
-                    self._clock.wait(0.1)
-                frame_t = self._next_frame_t
-            try:
-                scene = None if self._camera_lost else self._scene()
-                if scene is not None:
-                    frame = self.renderer.render(scene)
-                    if frame.delivered:
-                        msg = frame.message()
-                        if self.gv_camera is not None:
-                            # A camera's clock runs at the host's rate: the GigE Vision frame carries the
-                            # host time it was rendered at, when the emulator stands at the frame's
-                            # instant (the gate), which is what the daemon's HSES poll reads at that time.
-                            # Waits for room (the emulator stands still meanwhile, as for the Zenoh
-                            # publication's BLOCK); counts what it could not send within 2 s.
-                            self.gv_camera.send(encode_frame(frame.pixels, time.monotonic_ns(), frame.index,
-                                                             frame.job_line, frame.layer, frame.flags), wait_s=2.0)
-                        self._pub.put(msg)
-                        self.frames_sent += 1
-                    else:
-                        self.frames_dropped += 1
-            except Exception:  # the camera keeps going; the daemon counts what is missing
-                log.exception("twin camera: frame failed")
-            with self._clock:
-                self._next_frame_t = max(frame_t + period, self._next_frame_t)
-                self._clock.notify_all()
+    def at_instant(self, t: float) -> None:
+        with self._frame_lock:
+            if not self._stop.is_set():
+                self._take_frame()
+        self._next_frame_t = t + self._period
+
+    def after_step(self) -> None:
+        with self._frame_lock:
+            pending, self._pending = self._pending, []
+            if not self._stop.is_set():
+                for msg, gv_msg in pending:
+                    self._publish(msg, gv_msg)
+
+    def _take_frame(self) -> None:
+        """Renders the frame of now (the emulator standing at the frame's instant) into its messages,
+        published after the clock step's state packet (:meth:`after_step`)."""
+        try:
+            scene = None if self._camera_lost else self._scene()
+            if scene is not None:
+                frame = self.renderer.render(scene)
+                if frame.delivered:
+                    gv_msg = None
+                    if self.gv_camera is not None:
+                        # A camera's clock runs at the host's rate: the GigE Vision frame carries the
+                        # host time it was rendered at, when the emulator stands at the frame's instant,
+                        # which is what the daemon's HSES poll reads at that time.
+                        gv_msg = encode_frame(frame.pixels, time.monotonic_ns(), frame.index, frame.job_line,
+                                              frame.layer, frame.flags)
+                    self._pending.append((frame.message(), gv_msg))
+                else:
+                    self.frames_dropped += 1
+        except Exception:  # the camera keeps going; the daemon counts what is missing
+            log.exception("twin camera: frame failed")
+
+    def _publish(self, msg: bytes, gv_msg: bytes | None) -> None:
+        try:
+            if gv_msg is not None and self.gv_camera is not None:
+                # Waits for room (the emulator stands still meanwhile, as for the Zenoh publication's
+                # BLOCK); counts what it could not send within 2 s.
+                self.gv_camera.send(gv_msg, wait_s=2.0)
+            self._pub.put(msg)
+            self.frames_sent += 1
+        except Exception:  # the camera keeps going; the daemon counts what is missing
+            log.exception("twin camera: frame failed")
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def state_bytes(self) -> bytes:
@@ -668,17 +675,14 @@ class TwinCell:
         self._decls.append(self.session.declare_queryable(
             self.keys.twin_status, lambda q: answer(q, lambda: json.dumps(self.status()))))
         self._decls.append(self.session.liveliness().declare_token(self.keys.twin_alive))
-        self._thread = threading.Thread(target=self._camera_loop, name="twin-camera", daemon=True)
-        self._thread.start()
-        self.emu.gate = self._gate
+        self.emu.instants = self
         return ports
 
     def stop(self) -> None:
         self._stop.set()
-        with self._clock:
-            self._clock.notify_all()
-        if self._thread:
-            self._thread.join(5)
+        self.emu.instants = None
+        if self._frame_lock.acquire(timeout=5.0):   # a frame being taken ends before its publisher goes
+            self._frame_lock.release()
         for d in self._decls:
             d.undeclare()
         self._decls.clear()

@@ -13,6 +13,7 @@ import numpy as np
 from arcloop.dx200 import constants as dx
 from arcloop.dx200 import state as dx_state
 from arcloop.twin.dx200.events import EmulatorSnapshot
+from arcloop.twin.dx200.state_packet import PacketEncoder
 
 
 @dataclass
@@ -65,6 +66,11 @@ class ControllerState:
             flags=self.flags(), job_line=self.job_line, job_step=self.job_step,
             robot1_deg_e4=dx_state.deg_e4(self.robot_q), robot2_deg_e4=dx_state.deg_e4(self.robot2_q),
             station_deg_e4=dx_state.deg_e4(self.station_q))
+
+    def packet_bytes(self, encoder: PacketEncoder) -> bytes:
+        """:meth:`packet` encoded (the same 136 bytes as ``dx_state.encode(self.packet())``), cheaply."""
+        return encoder.encode(self.sim_time, self.robot_q, self.robot2_q, self.station_q, self.flags(),
+                              self.job_line, self.job_step)
 
     def snapshot(self) -> EmulatorSnapshot:
         """A copy in controller units (rad, s)."""

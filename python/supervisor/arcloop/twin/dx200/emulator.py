@@ -57,7 +57,7 @@ from arcloop.twin.dx200.interpreter import JobInterpreter, load_program
 from arcloop.twin.dx200.jobs import JobStore, Refusal
 from arcloop.twin.dx200.kinematics import CellKinematics, SegmentLength, TcpLinearPath
 from arcloop.twin.dx200.motion import MotionPlanner
-from arcloop.twin.dx200.state_stream import TICK_S, StateClock
+from arcloop.twin.dx200.state_stream import TICK_S, Instants, StateClock
 
 __all__ = ["ArcEvent", "Dx200Emulator", "EmulatorSnapshot", "ProgressSample", "Refusal", "SegmentEvent",
            "SegmentLength", "TcpLinearPath", "parse_host_port"]
@@ -162,6 +162,16 @@ class Dx200Emulator:
     @gate.setter
     def gate(self, fn: Callable[[float], None] | None) -> None:
         self._clock.gate = fn
+
+    @property
+    def instants(self) -> Instants | None:
+        """Optional instants on the controller's clock (:class:`~.state_stream.Instants`: the twin's camera):
+        the clock stops at each one while time advances and calls it there, on the clock thread."""
+        return self._clock.instants
+
+    @instants.setter
+    def instants(self, it: Instants | None) -> None:
+        self._clock.instants = it
 
     @property
     def idle_clock(self) -> bool:

@@ -5,6 +5,15 @@ each tick the job interpreter runs and one packet goes to ``state_to`` carrying 
 sample time (its clock word is controller time in ms), so the stream is deterministic whatever the
 host's scheduling. Above ``max_packet_rate_hz`` of wall time several ticks go into one step and only its
 last state is sent (the stream is decimated). Progress samples go to the listeners once per step.
+
+The twin's camera takes its frames on this clock (:class:`Instants`): a step that spans a frame's
+instant first advances the controller to exactly that instant, lets the camera take its frame there
+(on this thread, the controller standing still meanwhile), then goes on to the step's end; once the
+step's packet is sent the camera publishes what it took (a frame reaches the daemon after the joint
+states of its time, as on a cell, so no frame waits there for the stream). So every frame shows the
+cell at its own timestamp, none is skipped, and the camera costs no thread hand-off per frame (two
+threads passing a condition back and forth were 7 % of the twin's time, issue 15).
+Packets are encoded by :class:`~.state_packet.PacketEncoder` and sent on a connected socket.
 """
 from __future__ import annotations
 
@@ -13,17 +22,37 @@ import math
 import socket
 import threading
 import time
-from typing import Callable
+from typing import Callable, Protocol
 
 from arcloop.dx200 import constants as dx
 from arcloop.dx200 import state as dx_state
 from arcloop.twin.dx200.controller import ControllerState
 from arcloop.twin.dx200.events import Listeners, ProgressSample
 from arcloop.twin.dx200.interpreter import JobInterpreter
+from arcloop.twin.dx200.state_packet import PacketEncoder
 
 log = logging.getLogger("arcloop.twin.dx200.state_stream")
 
 TICK_S = 1.0 / dx.STATE_RATE_HZ
+
+
+class Instants(Protocol):
+    """What takes something at given controller instants on the clock (the twin's camera)."""
+
+    def next_instant(self) -> float:
+        """Controller time (s) of the next instant wanted."""
+        ...
+
+    def at_instant(self, t: float) -> None:
+        """The controller stands at exactly ``t`` (the instant :meth:`next_instant` gave): take it, and move
+        the next instant on. Called on the clock thread without the emulator's lock; it may block (the
+        controller waits)."""
+        ...
+
+    def after_step(self) -> None:
+        """The step's state packet has gone out: what was taken at its instants may go out too (a camera's
+        frame reaches the daemon after the joint states of its time, as on a cell). May block."""
+        ...
 
 
 class StateClock:
@@ -42,10 +71,15 @@ class StateClock:
         self.max_packet_rate_hz = max_packet_rate_hz
         ticks_per_step = max(1, math.ceil(dx.STATE_RATE_HZ * time_scale / max_packet_rate_hz))
         self.dt = TICK_S * ticks_per_step    # controller time per step
-        #: optional ``gate(t)``: called before controller time advances to t; it may block (the twin's
-        #: camera holds the clock until it has caught up: the twin runs as fast as its slowest part,
+        #: optional ``gate(t)``: called before controller time advances to t; it may block (a listener may
+        #: hold the clock until it has caught up: the emulator then runs as fast as its slowest part,
         #: never faster than time_scale)
         self.gate: Callable[[float], None] | None = None
+        #: optional instants on the clock (the twin's camera, :class:`Instants`): the controller stops at
+        #: each one that falls within a step while time advances
+        self.instants: Instants | None = None
+        self._encoder = PacketEncoder()
+        self._stop_event: threading.Event | None = None
         #: False: controller time stands still while no job runs
         self.idle_clock = True
         self.packets_sent = 0
@@ -56,30 +90,58 @@ class StateClock:
     def open(self) -> None:
         if self.state_to is not None and self._udp is None:
             self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            # connected: send() skips the address lookup of sendto() per packet; a closed port's ICMP
+            # error comes back as ConnectionRefusedError (an OSError) on a later send, ignored like before
+            self._udp.connect(self.state_to)
 
     def close(self) -> None:
         if self._udp is not None:
             self._udp.close()
             self._udp = None
 
+    def _advance(self, dt: float) -> None:
+        """Advances the controller by ``dt`` (under the lock)."""
+        try:
+            self.interpreter.advance(dt)
+        except Exception:
+            log.exception("executor failed; job stopped")
+            self.interpreter.stop("internal error")
+            self.s.error = "internal"
+
+    def _to_instants(self, t_end: float) -> None:
+        """Advances the controller through every instant wanted before ``t_end``, taking each one there."""
+        inst = self.instants
+        while inst is not None and not self._stopping:
+            t = inst.next_instant()
+            if t > t_end:
+                return
+            with self._lock:
+                if not (self.s.running or self.idle_clock):
+                    return       # time stands still between jobs: no instant passes
+                if t > self.s.sim_time:
+                    self._advance(t - self.s.sim_time)
+            inst.at_instant(t)
+            inst = self.instants
+
     def _step(self) -> tuple[ProgressSample | None, bytes | None]:
         """One step under the lock: (progress sample, packet)."""
         with self._lock:
-            try:
-                if self.s.running or self.idle_clock:
-                    self.interpreter.advance(self.dt)
-            except Exception:
-                log.exception("executor failed; job stopped")
-                self.interpreter.stop("internal error")
-                self.s.error = "internal"
+            t_end = self.s.sim_time + self.dt
+            advancing = self.s.running or self.idle_clock
+        if advancing and self.instants is not None:
+            self._to_instants(t_end)
+        with self._lock:
+            if (self.s.running or self.idle_clock) and t_end > self.s.sim_time:
+                self._advance(t_end - self.s.sim_time)
             sample = self.interpreter.progress() if self.listeners.progress else None
-            packet = dx_state.encode(self.s.packet()) if self._udp is not None else None
+            packet = self.s.packet_bytes(self._encoder) if self._udp is not None else None
         return sample, packet
 
     def run(self, stop: threading.Event) -> None:
         """The clock loop (run it on its own thread) until ``stop`` is set."""
         wall_dt = self.dt / self.time_scale
         next_wall = time.monotonic()
+        self._stop_event = stop
         while not stop.is_set():
             next_wall += wall_dt
             delay = next_wall - time.monotonic()
@@ -90,15 +152,23 @@ class StateClock:
             gate = self.gate
             if gate is not None:
                 gate(self.s.sim_time + self.dt)
-                if time.monotonic() > next_wall + 0.5:
-                    next_wall = time.monotonic()
             sample, packet = self._step()
+            if time.monotonic() > next_wall + 0.5:   # a gate or an instant held the clock: resume from now
+                next_wall = time.monotonic()
             if sample is not None:
                 self.listeners.progress_sample(sample)
             udp = self._udp
-            if packet is not None and udp is not None and self.state_to is not None and self.stream_enabled:
+            if packet is not None and udp is not None and self.stream_enabled:
                 try:
-                    udp.sendto(packet, self.state_to)
+                    udp.send(packet)
                     self.packets_sent += 1
                 except OSError:
                     pass
+            inst = self.instants
+            if inst is not None:
+                inst.after_step()
+
+    @property
+    def _stopping(self) -> bool:
+        ev = self._stop_event
+        return ev is not None and ev.is_set()
