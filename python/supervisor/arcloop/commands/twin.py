@@ -121,6 +121,10 @@ def _run_cell(args: argparse.Namespace) -> int:
     from arcloop.twin.dx200.emulator import parse_host_port
     from arcloop.twin.plant import load_plant_params
 
+    # The emulator's clock thread is busy while a job runs; the threads that answer the supervisor (FTP,
+    # commands, HSES) wait for the GIL up to the switch interval per reply (5 ms by default: each job's
+    # START, polls and upload paid it many times over). 0.5 ms keeps them responsive.
+    sys.setswitchinterval(0.0005)
     cfg = load_cell_config(args.config)
     plan = Plan.load(args.plan)
     params = load_plant_params(args.plant or CONFIG_DIR / "twin" / "plant.yaml")

@@ -544,12 +544,14 @@ class TwinCell:
         return None
 
     # ---- the camera -------------------------------------------------------------------------------
-    def _scene(self) -> Scene | None:
+    def _scene(self, idle_frame: bool = False) -> Scene | None:
+        """The scene of now; None while no job runs (unless ``render_idle``, or ``idle_frame``: the frame
+        after a job)."""
         core = self._core
         snap = self.emu.snapshot()
         t, running, arc, line = snap.time_s, snap.running, snap.arc_on, snap.line
         rq, sq, cq = snap.robot_q, snap.station_q, snap.robot2_q
-        if not running and not self.s.render_idle:
+        if not running and not (self.s.render_idle or idle_frame):
             return None
         with self._lock:
             layer = layer_of_job(snap.job) if snap.job else None   # a dry run's layer too
@@ -581,10 +583,10 @@ class TwinCell:
     def next_instant(self) -> float:
         return self._next_frame_t
 
-    def at_instant(self, t: float) -> None:
+    def at_instant(self, t: float, after_job: bool = False) -> None:
         with self._frame_lock:
             if not self._stop.is_set():
-                self._take_frame()
+                self._take_frame(after_job)
         self._next_frame_t = t + self._period
 
     def after_step(self) -> None:
@@ -594,11 +596,12 @@ class TwinCell:
                 for msg, gv_msg in pending:
                     self._publish(msg, gv_msg)
 
-    def _take_frame(self) -> None:
+    def _take_frame(self, after_job: bool = False) -> None:
         """Renders the frame of now (the emulator standing at the frame's instant) into its messages,
-        published after the clock step's state packet (:meth:`after_step`)."""
+        published after the clock step's state packet (:meth:`after_step`). ``after_job``: the camera's
+        frame after a job stopped (rendered with no job running)."""
         try:
-            scene = None if self._camera_lost else self._scene()
+            scene = None if self._camera_lost else self._scene(idle_frame=after_job)
             if scene is not None:
                 frame = self.renderer.render(scene)
                 if frame.delivered:

@@ -194,8 +194,9 @@ class JobFtpServer:
         self._served = True
         try:
             while not stop.is_set():
+                # one poll of at most 50 ms, answered as soon as a socket is ready: a fixed sleep here
+                # delayed every reply of an upload's ~10 exchanges (~0.1 s per upload, issue 15)
                 self._server.ioloop.loop(timeout=0.05, blocking=False)
-                time.sleep(0.005)
         finally:
             self._server.close_all()
 

@@ -43,10 +43,11 @@ class Instants(Protocol):
         """Controller time (s) of the next instant wanted."""
         ...
 
-    def at_instant(self, t: float) -> None:
+    def at_instant(self, t: float, after_job: bool = False) -> None:
         """The controller stands at exactly ``t`` (the instant :meth:`next_instant` gave): take it, and move
-        the next instant on. Called on the clock thread without the emulator's lock; it may block (the
-        controller waits)."""
+        the next instant on. ``after_job``: the first instant after a job stopped (a camera streams on:
+        its next frame is what tells the daemon that the job's frames are all in). Called on the clock
+        thread without the emulator's lock; it may block (the controller waits)."""
         ...
 
     def after_step(self) -> None:
@@ -80,6 +81,7 @@ class StateClock:
         self.instants: Instants | None = None
         self._encoder = PacketEncoder()
         self._stop_event: threading.Event | None = None
+        self._after_job = False        # a job stopped in the last step: take the instant after it
         #: False: controller time stands still while no job runs
         self.idle_clock = True
         self.packets_sent = 0
@@ -123,6 +125,30 @@ class StateClock:
             inst.at_instant(t)
             inst = self.instants
 
+    def _after_job_instant(self) -> None:
+        """A job stopped in the last step and time stands still (``idle_clock`` False): the controller goes
+        on to the next instant at least 1 ms after the packet that showed it stopped (its clock word is
+        in ms) and takes it there. Without it the twin's camera would go dark with the controller and the
+        daemon would wait its quiet grace time (0.25 s of wall time) for the layer's last frames each
+        layer; a real camera's next frame ends that wait. The controller moves on by less than one frame
+        period of its time, the same whatever the host's speed."""
+        inst = self.instants
+        if inst is None or self._stopping:
+            return
+        with self._lock:
+            if self.s.running:
+                return             # started again meanwhile: the instants come with the job's time
+            now = self.s.sim_time
+        t = inst.next_instant()
+        while t <= now + 1e-3:     # instants of the stopped controller: nothing to take there
+            inst.at_instant(t)
+            t = inst.next_instant()
+        with self._lock:
+            if self.s.running:
+                return
+            self._advance(t - self.s.sim_time)    # no job runs: only the clock moves
+        inst.at_instant(t, after_job=True)
+
     def _step(self) -> tuple[ProgressSample | None, bytes | None]:
         """One step under the lock: (progress sample, packet)."""
         with self._lock:
@@ -130,9 +156,14 @@ class StateClock:
             advancing = self.s.running or self.idle_clock
         if advancing and self.instants is not None:
             self._to_instants(t_end)
+        elif self._after_job:
+            self._after_job = False
+            self._after_job_instant()
         with self._lock:
             if (self.s.running or self.idle_clock) and t_end > self.s.sim_time:
                 self._advance(t_end - self.s.sim_time)
+            # a job that ran in this step and stopped: the next step takes the instant after it
+            self._after_job = advancing and not self.s.running and not self.idle_clock
             sample = self.interpreter.progress() if self.listeners.progress else None
             packet = self.s.packet_bytes(self._encoder) if self._udp is not None else None
         return sample, packet
