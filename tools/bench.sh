@@ -21,6 +21,10 @@ echo "== Speed-profile optimizer vs NLopt, SciPy L-BFGS-B, OSQP (bench/speed_opt
 PYTHONPATH=python/supervisor $PY bench/speed_optimizer_bench.py
 echo "== Twin renderer and plant (bench/twin_bench.py)"
 $PY bench/twin_bench.py
+echo "== Twin clock, state packet and per-layer protocol vs the previous code path (bench/twin_clock_bench.py)"
+$PY bench/twin_clock_bench.py
+echo "== One 10-layer twin build: CPU seconds per process and the speed-up (bench/build_cpu.py)"
+PYTHONPATH=python/supervisor $PY bench/build_cpu.py --layers 10 --time-scale 100
 echo "== HSES codec and client vs yrcom (bench/hses_bench.py)"
 $PY bench/hses_bench.py
 echo "== The daemon's HSES position poll vs the MotoPlus UDP stream (bench/hses_poll_bench.py)"

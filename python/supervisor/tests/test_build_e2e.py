@@ -114,6 +114,9 @@ def test_closed_loop_build_against_the_twin(tmp_path):
     report = json.loads((out / "report.json").read_text())
     assert report["planned_layers"] == 5 and report["jobs_sent"] == 5 and report["frames_processed"] > 500
     assert report["wall_s"] > 0 and report["speedup_over_real_time"] > 1
+    # the speed-up counts the controller's arc-on and motion time only (no dwell, no time between jobs)
+    assert 0 < report["motion_arc_time_s"] < report["controller_time_s"]
+    assert report["speedup_over_real_time"] == pytest.approx(report["motion_arc_time_s"] / report["wall_s"], rel=1e-12)
     for entry in report["layers"]:
         e = np.array([x for l, x in errors if l == entry["index"] and x is not None])
         assert entry["rmse_mm"] == pytest.approx(float(np.sqrt(np.mean(e ** 2))), rel=1e-9)

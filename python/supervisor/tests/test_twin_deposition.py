@@ -221,6 +221,9 @@ def test_a_dry_run_deposits_nothing_and_the_camera_still_streams(plan):
     dry = "".join(ln for ln in text.splitlines(keepends=True) if not re.match(r"ARCO[NF]\b", ln))
     assert dry != text and "ARCON" not in dry
     before = cell.plant.segment_heights()
+    ends: list[float] = []
+    cell.emu.on_segment(lambda ev: ends.append(ev.time_s) if ev.kind == "end" else None)
+    cell.renderer.config.dropout_probability = 0.0   # every frame delivered: the last one is the one after the job
     time.sleep(0.3)
     cell.start()
     try:
@@ -246,6 +249,16 @@ def test_a_dry_run_deposits_nothing_and_the_camera_still_streams(plan):
     assert {h.layer for h in heads} == {layer}
     welding = set(welding_lines(parse_job(dry), plan.n_segments))
     assert len(welding & {h.job_line for h in heads}) > 0.9 * len(welding)   # frames through the whole job
+    # Each frame shows the cell at its own instant: a whole number of frame periods apart exactly (the
+    # clock steps are 20 ms of controller time here; frames rendered at the clock's steps would be 20 or
+    # 40 ms apart), gaps only where the renderer drops a frame (not here), and the camera's next frame
+    # after the job stopped is stamped after the job's end, within a frame period.
+    t = np.array([h.timestamp_ns for h in heads], np.int64)
+    periods = np.diff(t) * fps / 1e9
+    assert np.all(np.abs(periods - np.round(periods)) * 1e9 / fps <= 2)
+    assert int(np.sum(np.round(periods) - 1)) == st["frames_dropped"]
+    job_end_ns = max(ends) * 1e9
+    assert t[-2] <= job_end_ns < t[-1] - 1e6 and t[-1] <= job_end_ns + 1e6 + 1e9 / fps + 2
 
 
 def _run_to_end(cell: TwinCell, written, main: str | None = None, files: dict[str, str] | None = None) -> None:
