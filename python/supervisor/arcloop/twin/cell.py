@@ -648,7 +648,8 @@ class TwinCell:
                     "faults_fired": [f.to_dict() for f in self.faults.fired],
                     "camera_lost": self._camera_lost,
                     "gv_camera": self.gv_camera.status() if self.gv_camera is not None else None,
-                    "sim_time_s": self.emu.sim_time, "motion_arc_time_s": self.emu.motion_arc_time}
+                    "sim_time_s": self.emu.sim_time, "motion_arc_time_s": self.emu.motion_arc_time,
+                    "clock": self.emu.clock_stats()}
 
     def start(self) -> dict[str, Any]:
         import zenoh

@@ -148,6 +148,10 @@ class Dx200Emulator:
         """Controller time (s), read without the lock (a value of one moment; snapshot() for a consistent set)."""
         return self._state.sim_time
 
+    def clock_stats(self) -> dict[str, float]:
+        """Wall seconds the clock slept to keep to ``time_scale`` while a job ran and while none ran."""
+        return {"paced_running_s": self._clock.paced_running_s, "paced_idle_s": self._clock.paced_idle_s}
+
     @property
     def motion_arc_time(self) -> float:
         """Controller time (s) with a motion step under way or the arc on (dwell and idle time not counted)."""

@@ -82,6 +82,9 @@ class StateClock:
         self._encoder = PacketEncoder()
         self._stop_event: threading.Event | None = None
         self._after_job = False        # a job stopped in the last step: take the instant after it
+        #: wall seconds the clock slept to keep to time_scale, while a job ran / while none ran
+        self.paced_running_s = 0.0
+        self.paced_idle_s = 0.0
         #: False: controller time stands still while no job runs
         self.idle_clock = True
         self.packets_sent = 0
@@ -177,7 +180,15 @@ class StateClock:
             next_wall += wall_dt
             delay = next_wall - time.monotonic()
             if delay > 0:
+                t_sleep = time.monotonic()
                 time.sleep(delay)
+                # where the wall time goes (twin/status "clock"): pacing while a job runs means the
+                # clock was ahead of time_scale; between jobs it is the supervisor's turn
+                slept = time.monotonic() - t_sleep
+                if self.s.running:
+                    self.paced_running_s += slept
+                else:
+                    self.paced_idle_s += slept
             elif delay < -0.5:        # far behind (host stalled): do not burst, resume from now
                 next_wall = time.monotonic()
             gate = self.gate
