@@ -196,3 +196,19 @@ def test_refused_connect_and_closed_connection():
     finally:
         t.join(5)
         srv.close()
+
+
+def test_a_layers_jobs_upload_over_one_login_and_none_if_one_is_invalid(emu):
+    """upload_jobs validates every file before it sends any, then sends them over one FTP session."""
+    c = _client(emu)
+    good = (FIX / "AAA.JBI").read_text()
+    other = good.replace("//NAME AAA", "//NAME BBB")
+    bad = good.replace("//NAME AAA", "//NAME CCC").replace("VJ=1.0", "VJ=0.0")
+    with pytest.raises(JobRejected, match="CCC.JBI.*VJ=0.0"):
+        c.upload_jobs({"AAA.JBI": good, "BBB": other, "CCC.JBI": bad})
+    assert c.list_jobs() == [] and emu.refused_uploads == 0          # the invalid third: nothing sent
+    logins: list[int] = []
+    real = c._ftp
+    c._ftp = lambda: (logins.append(1), real())[1]
+    assert c.upload_jobs({"AAA.JBI": good, "BBB": other}) == ["AAA.JBI", "BBB.JBI"] and len(logins) == 1
+    assert sorted(c.list_jobs()) == ["AAA.JBI", "BBB.JBI"]

@@ -319,8 +319,6 @@ class Dx200Client:
 
         Returns the file name on the controller. Raises :class:`JobRejected` if the validator finds an
         error (nothing is sent) or the controller refuses the file."""
-        from arcloop.inform import check_text
-
         if text is None:
             p = Path(name_or_path)
             text = p.read_bytes().decode("ascii")
@@ -329,30 +327,49 @@ class Dx200Client:
             fname = str(name_or_path)
             if not fname.upper().endswith(".JBI"):
                 fname += ".JBI"
-        result = check_text(text, fname, self.validation, file_name=fname)
-        if not result.ok:
-            raise JobRejected(fname, [i.format(fname) for i in result.errors])
-        data = text.replace("\r\n", "\n").replace("\n", "\r\n").encode("ascii")
+        return self._upload([(fname, text)], replace)[0]
+
+    def upload_jobs(self, files: dict[str, str], replace: bool = True) -> list[str]:
+        """Validates every job of ``files`` (file name -> text), then uploads them in order over one FTP
+        session (a layer's jobs: one login instead of one per file). Returns the file names on the
+        controller. Raises :class:`JobRejected` if the validator finds an error in any of them (nothing
+        is sent) or the controller refuses a file (the files before it are uploaded)."""
+        named = [(str(n) if str(n).upper().endswith(".JBI") else f"{n}.JBI", text) for n, text in files.items()]
+        return self._upload(named, replace)
+
+    def _upload(self, files: list[tuple[str, str]], replace: bool) -> list[str]:
+        from arcloop.inform import check_text
+
+        staged: list[tuple[str, bytes]] = []
+        for fname, text in files:
+            result = check_text(text, fname, self.validation, file_name=fname)
+            if not result.ok:
+                raise JobRejected(fname, [i.format(fname) for i in result.errors])
+            staged.append((fname, text.replace("\r\n", "\n").replace("\n", "\r\n").encode("ascii")))
+        if not staged:
+            return []
         ftp = self._ftp()
         try:
-            if replace:
+            for fname, data in staged:
                 try:
-                    ftp.delete(fname)
-                except ftplib.error_perm:
-                    pass  # not there yet
-            try:
-                ftp.storbinary(f"STOR {fname}", io.BytesIO(data))
-            except ftplib.Error as e:
-                raise JobRejected(fname, [f"controller: {e}"]) from None
-        except (OSError, EOFError) as e:
-            raise Dx200Error(f"FTP upload of {fname} failed: {e}") from None
+                    if replace:
+                        try:
+                            ftp.delete(fname)
+                        except ftplib.error_perm:
+                            pass  # not there yet
+                    try:
+                        ftp.storbinary(f"STOR {fname}", io.BytesIO(data))
+                    except ftplib.Error as e:
+                        raise JobRejected(fname, [f"controller: {e}"]) from None
+                except (OSError, EOFError) as e:
+                    raise Dx200Error(f"FTP upload of {fname} failed: {e}") from None
+                log.debug("uploaded %s (%d bytes)", fname, len(data))
         finally:
             try:
                 ftp.quit()
             except (OSError, ftplib.Error, EOFError):
                 ftp.close()
-        log.debug("uploaded %s (%d bytes)", fname, len(data))
-        return fname
+        return [fname for fname, _ in staged]
 
     def delete_job(self, name: str) -> None:
         """Deletes ``NAME.JBI`` from ``JOB`` over FTP (no error if it is not there)."""

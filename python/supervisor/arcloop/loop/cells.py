@@ -98,6 +98,10 @@ class ControllerLink:
             self.client.hold(False)   # our own HOLD from the stop that paused the build
 
     def upload(self, files: dict[str, str]) -> None:
+        many = getattr(self.client, "upload_jobs", None)
+        if many is not None:   # FTP: every file of the layer validated, then sent over one login
+            many(files, replace=True)
+            return
         for name, text in files.items():
             self.client.upload_job(name, text, replace=True)
 
