@@ -98,8 +98,17 @@ def main() -> int:
     sup = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, text=True)
     last: dict[int, tuple[str, float]] = {}
     per_thread: dict[int, dict[int, tuple[str, float]]] = {}   # pid -> tid -> last (name, CPU s)
+    # the supervisor's CPU while the twin runs (the layer loop): from the twin's start to its end,
+    # without the planning, keys and daemon start before it and the report's plots after it
+    sup_at_twin: list[float] = []
     while sup.poll() is None:
-        for pid in [sup.pid] + children(sup.pid):
+        kids = children(sup.pid)
+        twin_up = any(last.get(k, ("",))[0] == "twin" for k in kids)
+        if twin_up and len(sup_at_twin) == 0 or (not twin_up and len(sup_at_twin) == 1 and last.get(sup.pid)):
+            c = cpu_s(sup.pid)
+            if c is not None:
+                sup_at_twin.append(c)
+        for pid in [sup.pid] + kids:
             c = cpu_s(pid)
             if c is not None:
                 # the role from the command line once the child has exec'd (before, it is the supervisor's)
@@ -117,6 +126,15 @@ def main() -> int:
     except OSError:
         pass
     sim = rep.get("controller_time_s")
+    if sim is None:   # a report from before issue 15's figures: the store has the controller time
+        import sqlite3
+
+        try:
+            with sqlite3.connect(f"file:{out / 'build.sqlite'}?mode=ro", uri=True) as db:
+                row = db.execute("SELECT value FROM meta WHERE key = 'sim_s'").fetchone()
+            sim = float(json.loads(row[0])) if row else None
+        except (sqlite3.Error, ValueError, TypeError):
+            sim = None
     print(f"build: rc {sup.returncode}, {res.get('layers')} layers, wall {wall:.1f} s, speed-up "
           f"{res.get('speedup_over_real_time')}, final {res.get('final_rmse_mm')} mm, max {res.get('max_rmse_mm')} mm")
     total = 0.0
@@ -131,6 +149,10 @@ def main() -> int:
             for tn, tc in sorted(names.items(), key=lambda kv: -kv[1])[:8]:
                 print(f"      {tn:18s} {tc:7.2f} CPU s")
     print(f"  {'total':10s}          {total:7.2f} CPU s over {wall:.1f} s wall ({total / wall:.2f} cores)")
+    if len(sup_at_twin) == 2:
+        loop = sup_at_twin[1] - sup_at_twin[0]
+        per = f", {loop / sim * 1000:.1f} ms per controller s" if sim else ""
+        print(f"  supervisor while the twin ran (the layer loop): {loop:.2f} CPU s{per}")
     if tmp is not None:
         tmp.cleanup()
     return sup.returncode
