@@ -249,16 +249,15 @@ def test_a_dry_run_deposits_nothing_and_the_camera_still_streams(plan):
     assert {h.layer for h in heads} == {layer}
     welding = set(welding_lines(parse_job(dry), plan.n_segments))
     assert len(welding & {h.job_line for h in heads}) > 0.9 * len(welding)   # frames through the whole job
-    # Each frame shows the cell at its own instant: a whole number of frame periods apart exactly (the
-    # clock steps are 20 ms of controller time here; frames rendered at the clock's steps would be 20 or
-    # 40 ms apart), gaps only where the renderer drops a frame (not here), and the camera's next frame
-    # after the job stopped is stamped after the job's end, within a frame period.
+    # Each frame shows the cell at its own instant: one frame period apart exactly (the clock steps are
+    # 20 ms of controller time here; frames rendered at the clock's steps would be 20 or 40 ms apart),
+    # and the camera streams on after the job stopped up to its first frame more than 1 ms after the
+    # state packet that showed the stop (the end of the clock step the job ended in).
     t = np.array([h.timestamp_ns for h in heads], np.int64)
-    periods = np.diff(t) * fps / 1e9
-    assert np.all(np.abs(periods - np.round(periods)) * 1e9 / fps <= 2)
-    assert int(np.sum(np.round(periods) - 1)) == st["frames_dropped"]
-    job_end_ns = max(ends) * 1e9
-    assert t[-2] <= job_end_ns < t[-1] - 1e6 and t[-1] <= job_end_ns + 1e6 + 1e9 / fps + 2
+    assert np.all(np.abs(np.diff(t) - 1e9 / fps) <= 2) and st["frames_dropped"] == 0
+    job_end_ns, step_ns = max(ends) * 1e9, cell.emu._clock.dt * 1e9
+    assert job_end_ns + 1e6 < t[-1] <= job_end_ns + step_ns + 1e6 + 1e9 / fps + 2
+    assert t[-2] <= job_end_ns + step_ns + 1e6
 
 
 def _run_to_end(cell: TwinCell, written, main: str | None = None, files: dict[str, str] | None = None) -> None:

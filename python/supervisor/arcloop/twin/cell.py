@@ -591,10 +591,14 @@ class TwinCell:
 
     def after_step(self) -> None:
         with self._frame_lock:
-            pending, self._pending = self._pending, []
-            if not self._stop.is_set():
-                for msg, gv_msg in pending:
-                    self._publish(msg, gv_msg)
+            self._flush()
+
+    def _flush(self) -> None:
+        """Publishes the frames taken and not yet published (under the frame lock)."""
+        pending, self._pending = self._pending, []
+        if self._pub is not None:
+            for msg, gv_msg in pending:
+                self._publish(msg, gv_msg)
 
     def _take_frame(self, after_job: bool = False) -> None:
         """Renders the frame of now (the emulator standing at the frame's instant) into its messages,
@@ -685,8 +689,11 @@ class TwinCell:
     def stop(self) -> None:
         self._stop.set()
         self.emu.instants = None
-        if self._frame_lock.acquire(timeout=5.0):   # a frame being taken ends before its publisher goes
-            self._frame_lock.release()
+        if self._frame_lock.acquire(timeout=5.0):   # a frame being taken ends before its publisher goes,
+            try:                                     # and what was taken goes out
+                self._flush()
+            finally:
+                self._frame_lock.release()
         for d in self._decls:
             d.undeclare()
         self._decls.clear()

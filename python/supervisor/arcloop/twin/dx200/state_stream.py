@@ -114,43 +114,49 @@ class StateClock:
             self.s.error = "internal"
 
     def _to_instants(self, t_end: float) -> None:
-        """Advances the controller through every instant wanted before ``t_end``, taking each one there."""
+        """Advances the controller through every instant wanted up to ``t_end`` (a step that advances),
+        taking each one there; a job that stops within the step leaves the step's time running on (as
+        the interpreter does), so the instants after the stop are taken with no job running."""
         inst = self.instants
         while inst is not None and not self._stopping:
             t = inst.next_instant()
             if t > t_end:
                 return
             with self._lock:
-                if not (self.s.running or self.idle_clock):
-                    return       # time stands still between jobs: no instant passes
                 if t > self.s.sim_time:
                     self._advance(t - self.s.sim_time)
-            inst.at_instant(t)
+                running = self.s.running
+                sample = self.interpreter.progress() if self.listeners.progress else None
+            if sample is not None:   # the listeners see the state at the instant too
+                self.listeners.progress_sample(sample)
+            inst.at_instant(t, after_job=not running)
             inst = self.instants
 
     def _after_job_instant(self) -> None:
         """A job stopped in the last step and time stands still (``idle_clock`` False): the controller goes
-        on to the next instant at least 1 ms after the packet that showed it stopped (its clock word is
-        in ms) and takes it there. Without it the twin's camera would go dark with the controller and the
-        daemon would wait its quiet grace time (0.25 s of wall time) for the layer's last frames each
-        layer; a real camera's next frame ends that wait. The controller moves on by less than one frame
-        period of its time, the same whatever the host's speed."""
+        on through the next instants, up to the first one at least 1 ms after the packet that showed the
+        stop (its clock word is in ms), and takes them there. Without it the twin's camera would go dark
+        with the controller and the daemon would wait its quiet grace time (0.25 s of wall time) for the
+        layer's last frames each layer; a real camera's next frame ends that wait. The controller moves on
+        by about one frame period of its time, the same whatever the host's speed."""
         inst = self.instants
         if inst is None or self._stopping:
             return
         with self._lock:
             if self.s.running:
                 return             # started again meanwhile: the instants come with the job's time
-            now = self.s.sim_time
-        t = inst.next_instant()
-        while t <= now + 1e-3:     # instants of the stopped controller: nothing to take there
-            inst.at_instant(t)
+            last = self.s.sim_time   # the time of the packet that showed the stop
+        while inst is not None and not self._stopping:
             t = inst.next_instant()
-        with self._lock:
-            if self.s.running:
+            with self._lock:
+                if self.s.running:
+                    return
+                if t > self.s.sim_time:
+                    self._advance(t - self.s.sim_time)    # no job runs: only the clock moves
+            inst.at_instant(t, after_job=True)
+            if t > last + 1e-3:
                 return
-            self._advance(t - self.s.sim_time)    # no job runs: only the clock moves
-        inst.at_instant(t, after_job=True)
+            inst = self.instants
 
     def _step(self) -> tuple[ProgressSample | None, bytes | None]:
         """One step under the lock: (progress sample, packet)."""
@@ -163,7 +169,7 @@ class StateClock:
             self._after_job = False
             self._after_job_instant()
         with self._lock:
-            if (self.s.running or self.idle_clock) and t_end > self.s.sim_time:
+            if advancing and t_end > self.s.sim_time:
                 self._advance(t_end - self.s.sim_time)
             # a job that ran in this step and stopped: the next step takes the instant after it
             self._after_job = advancing and not self.s.running and not self.idle_clock
