@@ -255,6 +255,8 @@ def bench_layer_protocol(written, quick: bool) -> None:
             ftp_mod.JobFtpServer.serve = serve_now
             sys.setswitchinterval(0.005)
     cur, prev = statistics.median(out["current"]) * 1e3, statistics.median(out["previous"]) * 1e3
+    if "-v" in sys.argv:
+        print({k: [round(x * 1e3, 1) for x in v] for k, v in out.items()})
     print(f"per-layer protocol (2 uploads + a short job's START..END), a weld job running: {cur:6.1f} ms | previous "
           f"(5 ms FTP poll sleep, 5 ms GIL switch) {prev:6.1f} ms | {prev / cur:4.2f}x")
 
@@ -262,6 +264,7 @@ def bench_layer_protocol(written, quick: bool) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description="twin clock, packet and per-layer protocol costs vs the previous path")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("-v", action="store_true", help="every repetition's figure")
     a = ap.parse_args()
     bench_packet(a.quick)
     written = _layer_job()
