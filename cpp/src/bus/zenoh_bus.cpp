@@ -10,7 +10,6 @@
 #include <pybind11/embed.h>
 #include <pybind11/stl.h>
 
-#include <algorithm>
 #include <atomic>
 #include <mutex>
 #include <stdexcept>
@@ -296,14 +295,6 @@ class ZenohBus : public Bus {
     });
   }
 
-  std::unique_ptr<Declaration> SubscribeBounded(const std::string& key_expr, int capacity,
-                                                SampleCallback callback) override {
-    return DeclareReceiver(
-        Receiver::Kind::kSamples, std::move(callback), nullptr,
-        [&](const py::object& fifo) { return state_->session.attr("declare_subscriber")(key_expr, fifo); },
-        std::max(1, capacity));
-  }
-
   std::unique_ptr<Declaration> DeclareQueryable(const std::string& key_expr, QueryHandler handler) override {
     return DeclareReceiver(Receiver::Kind::kQueries, nullptr, std::move(handler), [&](const py::object& fifo) {
       return state_->session.attr("declare_queryable")(key_expr, fifo);
@@ -395,15 +386,14 @@ class ZenohBus : public Bus {
 
   template <typename Declare>
   std::unique_ptr<Declaration> DeclareReceiver(Receiver::Kind kind, SampleCallback on_sample, QueryHandler on_query,
-                                               Declare&& declare, int capacity = kChannelCapacity) {
+                                               Declare&& declare) {
     ThrowIfClosed();
     std::shared_ptr<Receiver> receiver;
     {
       py::gil_scoped_acquire gil;
       py::object entity = Call([&] {
-        // Deep enough that a burst never blocks Zenoh's network thread for long (SubscribeBounded: as
-        // deep as asked; a full channel blocks the network thread, which is the point there).
-        py::object fifo = state_->zenoh.attr("handlers").attr("FifoChannel")(capacity);
+        // Deep enough that a burst never blocks Zenoh's network thread for long.
+        py::object fifo = state_->zenoh.attr("handlers").attr("FifoChannel")(kChannelCapacity);
         return declare(fifo);
       });
       receiver = std::make_shared<Receiver>(kind, std::move(entity), std::move(on_sample), std::move(on_query),

@@ -3,9 +3,7 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <chrono>
 #include <cmath>
-#include <thread>
 
 #include "arcloop/camera/frame_message.h"
 #include "arcloop/daemon/genicam_source.h"
@@ -139,7 +137,6 @@ nlohmann::json Daemon::Status() const {
           {"layer_queries", layer_queries_.load()},
           {"bad_frames", bad_frames_.load()},
           {"frames_out_of_order", frames_out_of_order_.load()},
-          {"frames_held_back", frames_held_back_.load()},
           {"camera_source", camera_source_ ? nlohmann::json{{"frames", camera_source_->frames()},
                                                             {"errors", camera_source_->errors()},
                                                             {"gaps", camera_source_->gaps()}}
@@ -189,8 +186,7 @@ void Daemon::StartMeasurement() {
   if (kind == "twin") {
     const int width = cam.at("width").get<int>(), height = cam.at("height").get<int>();
     // One subscriber callback at a time (the bus's receive thread): the last index and time need no lock.
-    // A short channel: a full frame queue holds the twin back (below) within a few frames, not 4096.
-    frame_subscription_ = bus_.SubscribeBounded(keys_.CameraFrame(), 4, [this, width, height](const Sample& s) {
+    frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this, width, height](const Sample& s) {
       FrameHeader h;
       cv::Mat pixels;
       if (DecodeFrameMessage(s.payload, &h, &pixels) != FrameDecodeStatus::kOk || h.width != width ||
@@ -207,16 +203,6 @@ void Daemon::StartMeasurement() {
       }
       last_frame_index_ = static_cast<std::int64_t>(h.frame_index);
       last_frame_ns_ = h.timestamp_ns;
-      // The twin's frames can wait, a real camera's cannot: while the queue is full this receive thread
-      // holds the frame (bounded, 1 s), so Zenoh's BLOCK congestion control holds the twin's publication
-      // and the twin's controller clock with it. A daemon starved of CPU by a loaded host then slows the
-      // twin down instead of dropping frames (it dropped thousands per demo on a loaded 2-core host).
-      if (monitor_->queue().Full()) {
-        frames_held_back_.fetch_add(1, std::memory_order_relaxed);
-        const double hold_until = SteadySeconds() + 1.0;
-        while (monitor_->queue().Full() && SteadySeconds() < hold_until)
-          std::this_thread::sleep_for(std::chrono::microseconds(200));
-      }
       monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index));
     });
   } else if (kind == "files") {

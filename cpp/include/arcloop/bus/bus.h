@@ -86,14 +86,6 @@ class Bus {
   /// One-off publication (declares nothing).
   virtual bool Put(const std::string& key, const std::string& payload, Delivery delivery) = 0;
   virtual std::unique_ptr<Declaration> Subscribe(const std::string& key_expr, SampleCallback callback) = 0;
-  /// Like Subscribe, with at most `capacity` samples waiting for the callback: a callback that blocks
-  /// holds the publisher back (a BLOCK publication waits) instead of queueing without bound. The base
-  /// class subscribes without the bound.
-  virtual std::unique_ptr<Declaration> SubscribeBounded(const std::string& key_expr, int capacity,
-                                                        SampleCallback callback) {
-    (void)capacity;
-    return Subscribe(key_expr, std::move(callback));
-  }
   virtual std::unique_ptr<Declaration> DeclareQueryable(const std::string& key_expr, QueryHandler handler) = 0;
   /// Sends a query and collects the replies until all queryables answered or `timeout_s` (s).
   virtual std::vector<Reply> Get(const std::string& selector, const std::string& payload, double timeout_s) = 0;

@@ -77,7 +77,6 @@ class Daemon {
   double hses_stall_since_{0.0};
   std::atomic<long> bad_frames_{0};          ///< twin frames not decodable or not the camera's size
   std::atomic<long> frames_out_of_order_{0};  ///< twin frames whose index did not grow or time ran back
-  std::atomic<long> frames_held_back_{0};    ///< twin frames that waited for room in the full frame queue
   std::int64_t last_frame_index_{-1};         ///< the frame callback's own (one callback at a time)
   std::int64_t last_frame_ns_{0};
   std::atomic<long> speed_queries_{0};  ///< speed/plan queries received (answered or refused)

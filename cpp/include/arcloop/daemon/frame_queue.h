@@ -43,9 +43,6 @@ class FrameQueue {
   /// Consumer: releases the frame returned by Front().
   void Release();
 
-  /// Producer: whether a Push now would drop the frame (every slot but the consumer's is taken).
-  bool Full() const { return tail_.load(std::memory_order_relaxed) - head_.load(std::memory_order_acquire) >= slots_.size() - 1; }
-
   long pushed() const { return pushed_.load(); }
   long dropped() const { return dropped_.load(); }
   int size() const;
