@@ -215,12 +215,19 @@ def test_a_dry_run_deposits_nothing_and_the_camera_still_streams(plan):
     cfg = load_cell_config(REPO / "config/cell.yaml")
     got: list[bytes] = []
     sub = b.declare_subscriber(Keys(cfg.cell).camera_frame, lambda s: got.append(s.payload.to_bytes()))
-    cell = TwinCell(cfg, plan, default_plant_params(), a, None, TwinSettings(time_scale=40.0, fps=fps))
+    from arcloop.twin.camera_truth import draw_camera_truth
+
+    # the ideal camera: its stamps are the frame instants exactly (the drawn chain adds its offset and jitter)
+    cell = TwinCell(cfg, plan, default_plant_params(), a, None,
+                    TwinSettings(time_scale=40.0, fps=fps, camera_truth=draw_camera_truth(cfg.camera, 0, "none")))
     written = write_layer_job(layer_job_from_plan(plan, layer), WRITER)
     text = written.files[written.main + ".JBI"]
     dry = "".join(ln for ln in text.splitlines(keepends=True) if not re.match(r"ARCO[NF]\b", ln))
     assert dry != text and "ARCON" not in dry
     before = cell.plant.segment_heights()
+    ends: list[float] = []
+    cell.emu.on_segment(lambda ev: ends.append(ev.time_s) if ev.kind == "end" else None)
+    cell.renderer.config.dropout_probability = 0.0   # every frame delivered: the last one is the one after the job
     time.sleep(0.3)
     cell.start()
     try:
@@ -246,6 +253,15 @@ def test_a_dry_run_deposits_nothing_and_the_camera_still_streams(plan):
     assert {h.layer for h in heads} == {layer}
     welding = set(welding_lines(parse_job(dry), plan.n_segments))
     assert len(welding & {h.job_line for h in heads}) > 0.9 * len(welding)   # frames through the whole job
+    # Each frame shows the cell at its own instant: one frame period apart exactly (the clock steps are
+    # 20 ms of controller time here; frames rendered at the clock's steps would be 20 or 40 ms apart),
+    # and the camera streams on after the job stopped up to its first frame more than 1 ms after the
+    # state packet that showed the stop (the end of the clock step the job ended in).
+    t = np.array([h.timestamp_ns for h in heads], np.int64)
+    assert np.all(np.abs(np.diff(t) - 1e9 / fps) <= 2) and st["frames_dropped"] == 0
+    job_end_ns, step_ns = max(ends) * 1e9, cell.emu._clock.dt * 1e9
+    assert job_end_ns + 1e6 < t[-1] <= job_end_ns + step_ns + 1e6 + 1e9 / fps + 2
+    assert t[-2] <= job_end_ns + step_ns + 1e6
 
 
 def _run_to_end(cell: TwinCell, written, main: str | None = None, files: dict[str, str] | None = None) -> None:

@@ -13,6 +13,7 @@ import numpy as np
 from arcloop.dx200 import constants as dx
 from arcloop.dx200 import state as dx_state
 from arcloop.twin.dx200.events import EmulatorSnapshot
+from arcloop.twin.dx200.state_packet import PacketEncoder
 
 
 @dataclass
@@ -31,6 +32,9 @@ class ControllerState:
     job_name: str = ""             #: the job executing, or the one that last executed (RJSEQ)
     job_line: int = 0              #: its line (NOP = 0): after a normal end the main job's END line
     job_step: int = 0              #: its motion step
+    #: controller time (s) with a motion step under way or the arc on: what ``speedup_over_real_time``
+    #: counts (a TIMER with the arc off -- a dwell, an interpass wait -- and time between jobs are not)
+    motion_arc_s: float = 0.0
 
     @property
     def held(self) -> bool:
@@ -62,6 +66,11 @@ class ControllerState:
             flags=self.flags(), job_line=self.job_line, job_step=self.job_step,
             robot1_deg_e4=dx_state.deg_e4(self.robot_q), robot2_deg_e4=dx_state.deg_e4(self.robot2_q),
             station_deg_e4=dx_state.deg_e4(self.station_q))
+
+    def packet_bytes(self, encoder: PacketEncoder) -> bytes:
+        """:meth:`packet` encoded (the same 136 bytes as ``dx_state.encode(self.packet())``), cheaply."""
+        return encoder.encode(self.sim_time, self.robot_q, self.robot2_q, self.station_q, self.flags(),
+                              self.job_line, self.job_step)
 
     def snapshot(self) -> EmulatorSnapshot:
         """A copy in controller units (rad, s)."""

@@ -57,7 +57,7 @@ from arcloop.twin.dx200.interpreter import JobInterpreter, load_program
 from arcloop.twin.dx200.jobs import JobStore, Refusal
 from arcloop.twin.dx200.kinematics import CellKinematics, SegmentLength, TcpLinearPath
 from arcloop.twin.dx200.motion import MotionPlanner
-from arcloop.twin.dx200.state_stream import TICK_S, StateClock
+from arcloop.twin.dx200.state_stream import TICK_S, Instants, StateClock
 
 __all__ = ["ArcEvent", "Dx200Emulator", "EmulatorSnapshot", "ProgressSample", "Refusal", "SegmentEvent",
            "SegmentLength", "TcpLinearPath", "parse_host_port"]
@@ -148,6 +148,15 @@ class Dx200Emulator:
         """Controller time (s), read without the lock (a value of one moment; snapshot() for a consistent set)."""
         return self._state.sim_time
 
+    def clock_stats(self) -> dict[str, float]:
+        """Wall seconds the clock slept to keep to ``time_scale`` while a job ran and while none ran."""
+        return {"paced_running_s": self._clock.paced_running_s, "paced_idle_s": self._clock.paced_idle_s}
+
+    @property
+    def motion_arc_time(self) -> float:
+        """Controller time (s) with a motion step under way or the arc on (dwell and idle time not counted)."""
+        return self._state.motion_arc_s
+
     @property
     def gate(self) -> Callable[[float], None] | None:
         """Optional ``gate(t)``: called by the clock thread before controller time advances to t; it may
@@ -157,6 +166,16 @@ class Dx200Emulator:
     @gate.setter
     def gate(self, fn: Callable[[float], None] | None) -> None:
         self._clock.gate = fn
+
+    @property
+    def instants(self) -> Instants | None:
+        """Optional instants on the controller's clock (:class:`~.state_stream.Instants`: the twin's camera):
+        the clock stops at each one while time advances and calls it there, on the clock thread."""
+        return self._clock.instants
+
+    @instants.setter
+    def instants(self, it: Instants | None) -> None:
+        self._clock.instants = it
 
     @property
     def idle_clock(self) -> bool:
