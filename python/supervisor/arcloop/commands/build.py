@@ -18,6 +18,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default="closed", choices=["open", "closed"],
                    help="closed: correct each layer from the measured heights; open: the nominal speeds")
     p.add_argument("--model", default="hot", help="cold, hot or a process YAML")
+    p.add_argument("--controller", default=None, choices=["arcloop", "lab"],
+                   help="closed loop: arcloop (default: the learning controller with its interpass wait, "
+                        "docs/control.md) or lab (the study's law: fixed model, unity gain)")
+    p.add_argument("--interpass-wait", type=float, default=None, metavar="S",
+                   help="controller arcloop: wait S seconds on the controller before every layer but the first "
+                        "(default: 60; 0: none)")
     p.add_argument("--out", help="the build folder (build.sqlite, plan, report)")
     p.add_argument("--resume", metavar="DIR", help="continue the build in DIR at its first unfinished layer")
     p.add_argument("--layers", type=int, default=None, help="build only the first N layers (a shortened part)")
@@ -133,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"arcloop build: error: {problem}", file=sys.stderr)
             return 2
         opts = BuildOptions(part=args.part, out=Path(args.out), cell=args.cell, model=args.model, layers=args.layers,
-                            loop={"mode": args.mode, "beta": args.beta, "v_min_mm_s": args.v_min,
+                            loop={"mode": args.mode, "controller": args.controller,
+                                  "interpass_wait_s": args.interpass_wait, "beta": args.beta, "v_min_mm_s": args.v_min,
                                   "v_max_mm_s": args.v_max},
                             twin=twin,
                             dry_run=args.dry_run, reweld_aborted=args.reweld_aborted, live=live)

@@ -20,7 +20,9 @@ from pathlib import Path
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("name", choices=["paper-cases"], help="the experiment")
+    p.add_argument("name", choices=["paper-cases", "controllers"],
+                   help="the experiment: paper-cases (the study's four cases) or controllers (lab against arcloop, "
+                        "arcloop.commands.experiment_controllers)")
     p.add_argument("--out", required=True, help="output folder (one build folder per case in the real loop)")
     p.add_argument("--part", default=None,
                    help="the part YAML (default: config/parts/bent_tube_45_lab_seam.yaml, the 45 degree tube with "
@@ -40,7 +42,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drive the plant, planner and optimizer in this process (no daemon, no camera; ~1 s a case)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the twin; case k uses seed + k (default: 0)")
     p.add_argument("--plant", default=None, help="--in-process: plant parameters (default: config/twin/plant.yaml)")
-    p.add_argument("--cases", default="OC,OH,CC,CH", help="comma-separated subset of OC,OH,CC,CH")
+    p.add_argument("--cases", default="OC,OH,CC,CH", help="paper-cases: comma-separated subset of OC,OH,CC,CH")
+    c = p.add_argument_group("controllers")
+    c.add_argument("--seeds", default="0", help="controllers: comma-separated twin seeds (default: 0)")
+    c.add_argument("--controllers", default="lab,arcloop", help="controllers: subset of lab,arcloop")
+    c.add_argument("--parts", default="bent_tube_45,bent_tube_45_lab_seam,bent_tube_90",
+                   help="controllers: subset of bent_tube_45,bent_tube_45_lab_seam,bent_tube_90")
+    c.add_argument("--models", default="cold,hot", help="controllers: subset of cold,hot (the model start)")
+    c.add_argument("--robustness", action="store_true",
+                   help="controllers: also the robustness runs (wrong model, dropped frames, camera clock offset)")
+    c.add_argument("--robustness-part", default="bent_tube_45", help="controllers: the part of the robustness runs")
+    c.add_argument("--jobs", type=int, default=2, help="controllers, real loop: builds at a time (default: 2)")
 
 
 def _fmt(x: float | None, width: int) -> str:
@@ -49,6 +61,11 @@ def _fmt(x: float | None, width: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     import logging
+
+    if args.name == "controllers":
+        from arcloop.commands.experiment_controllers import run as run_controllers
+
+        return run_controllers(args)
 
     from arcloop.experiments.paper_cases import CASES, default_part, planned_tube, plot_rmse, run_case, run_case_build
     from arcloop.twin.calibrate import SHORT, per_layer_rmse, read_run

@@ -99,7 +99,9 @@ class Build:
             o.dry_run = bool(saved.get("dry_run", False))
             plan = Plan.load(plan_path)
             process = schema.from_mapping(ProcessConfig, store.meta("process"), "<build store>")
-            settings = schema.from_mapping(LoopSettings, store.meta("loop_settings"), "<build store>")
+            saved_loop = dict(store.meta("loop_settings"))
+            saved_loop.setdefault("controller", "lab")   # a build from before controllers ran the study's law
+            settings = schema.from_mapping(LoopSettings, saved_loop, "<build store>")
             store.event("resume", f"resumed at layer {store.first_incomplete_layer()}")
             return Prepared(plan, plan_path, store, process, settings)
         from arcloop.config.part import load_part
@@ -188,6 +190,11 @@ class Build:
             rule = p.process.sequence.interpass
             interpass = (IrInterpass(rule, daemon.idle_intensity, writer.dwell_job, p.store)
                          if rule.rule == "ir" and not self.opts.dry_run else None)
+            st = p.settings
+            if st.mode == "closed" and st.controller == "arcloop" and st.interpass_wait_s > 0 and not self.opts.dry_run:
+                from arcloop.control.wait import InterpassWait
+
+                interpass = InterpassWait(st.interpass_wait_s, writer.dwell_job, p.store, then=interpass)
             seq = Sequencer(p.store, layers, cell.controller, daemon, p.settings, writer, twin=cell.twin,
                             progress=progress, on_layer_done=after_layer, safety=cell.config.safety,
                             dry_run=self.opts.dry_run, reweld_aborted=self.opts.reweld_aborted,

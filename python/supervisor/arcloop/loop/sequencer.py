@@ -29,7 +29,7 @@ import numpy as np
 
 from arcloop.config.cell import SafetyConfig
 from arcloop.loop.heights_check import check_heights
-from arcloop.loop.control_law import certified_speeds, corrected_targets, speed_request
+from arcloop.loop.control_law import certified_speeds, speed_request
 from arcloop.loop.job_watch import HealthCheck, JobVerdict, StreamWatch
 from arcloop.loop.settings import LoopSettings
 from arcloop.loop.standoff import measured_standoff
@@ -129,7 +129,10 @@ class Sequencer:
                  progress: Callable[[LayerOutcome, int], None] | None = None,
                  on_layer_done: Callable[[int], None] | None = None, safety: SafetyConfig | None = None,
                  dry_run: bool = False, reweld_aborted: bool = False,
-                 before_weld: Callable[[int, Callable[[int, Any, str], JobVerdict]], None] | None = None) -> None:
+                 before_weld: Callable[[int, Callable[[int, Any, str], JobVerdict]], None] | None = None,
+                 control: Any = None) -> None:
+        from arcloop.control import make_controller
+
         self.store = store
         self.plan = plan
         self.controller = controller
@@ -143,6 +146,8 @@ class Sequencer:
         self.dry_run = dry_run
         self.reweld_aborted = reweld_aborted
         self.before_weld = before_weld
+        #: the layer-to-layer controller (arcloop.control): the settings' unless given
+        self.control = control or make_controller(settings.controller, settings.a, settings.b, settings.beta)
         #: heights messages refused at the boundary (arcloop.loop.heights_check); each paused its layer
         self.bad_messages = 0
         self._stop_requested = False
@@ -162,21 +167,27 @@ class Sequencer:
         v_nom = np.asarray(pl["v_nom"], float)
         if self.s.mode == "open" or i == 0 or pl.get("is_base"):
             return dh_nom, v_nom, {"source": "nominal"}
-        targets = corrected_targets(dh_nom, self.store.heights(i - 1)["error_mm"])
+        from arcloop.control.base import history_from_store
+
+        req = self.control.request(i, pl, history_from_store(self.store, self.plan.layer, i))
+        targets = req.targets
         if targets.measured_segments == 0:
             return dh_nom, v_nom, {"source": "nominal", "reason": "no measured segment in the previous layer"}
         s = self.s
-        answer = self.daemon.speed_plan(speed_request(targets, v_nom, s.a, s.b, s.v_min_mm_s, s.v_max_mm_s, s.beta))
+        answer = self.daemon.speed_plan(speed_request(targets, v_nom, req.a, req.b, s.v_min_mm_s, s.v_max_mm_s,
+                                                      req.beta))
         info = {k: answer[k] for k in ("status", "converged", "objective", "kkt_residual", "iterations") if k in answer}
         info["source"] = "daemon speed service"
+        info.update(req.info)
+        goal = targets.dh_target_mm if req.goal_mm is None else req.goal_mm
         v = certified_speeds(answer, dh_nom.size, s.v_min_mm_s, s.v_max_mm_s)
         if v is None:
             # Never send an uncertified profile: the lab's fallback, the nominal speeds.
             self.store.event("solver_fallback", f"speed solve {answer.get('status')}: using the nominal speeds",
                              layer=i, data=info)
             info["source"] = "nominal (solver fallback)"
-            return targets.dh_target_mm, v_nom, info
-        return targets.dh_target_mm, v, info
+            return goal, v_nom, info
+        return goal, v, info
 
     # ---- the health of the layer while a job runs -------------------------------------------
     def _health(self, watch_streams: bool) -> HealthCheck:

@@ -27,6 +27,10 @@ class LoopSettings:
     b: float = field(doc="Process model intercept b (ln mm at 1 mm/s, from the process YAML).")
     mode: str = field("closed", doc="closed: correct each layer from the last one's measured heights; open: "
                                     "nominal speeds only.", choices=("open", "closed"))
+    controller: str = field("arcloop", doc="closed loop: lab (the study's law: fixed model, unity gain) or arcloop "
+                                           "(the learning controller, docs/control.md).", choices=("lab", "arcloop"))
+    interpass_wait_s: float = field(60.0, doc="controller arcloop: wait on the controller before every layer but the "
+                                              "first, so the part cools (s; docs/control.md). lab: not used.", min=0.0)
     v_min_mm_s: float = field(3.0, doc="Slowest torch speed the optimiser may command (mm/s).", min=0.1)
     v_max_mm_s: float = field(17.0, doc="Fastest torch speed the optimiser may command (mm/s).", min=0.1)
     beta: float = field(DEFAULT_BETA, doc="Smoothness weight of the speed profile (1/dv_max^2, (mm/s)^-2).", min=0.0)
@@ -38,7 +42,7 @@ class LoopSettings:
                                               "real open-loop run did).")
 
     def validate(self) -> None:
-        for name in ("a", "b", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max", "job_timeout_s",
+        for name in ("a", "b", "interpass_wait_s", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max", "job_timeout_s",
                      "heights_timeout_s"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name}: must be a finite number, got {getattr(self, name)}")
