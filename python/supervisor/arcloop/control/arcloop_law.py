@@ -30,7 +30,7 @@ from arcloop.loop.control_law import LayerTargets
 class ArcloopGains:
     error_gain: float = 1.0        #: K: share of the last layer's measured error corrected in one layer
     ilc: bool = True               #: learn the per-segment, per-direction correction c
-    ilc_gain: float = 0.3          #: its learning gain per layer of the same direction (0..1)
+    ilc_gain: float = 0.15         #: its learning gain per layer (0..1)
     rls: bool = True               #: learn the global model (a, b) online
     rls_forgetting: float = 0.9    #: forgetting factor per layer
     rls_sigma_a: float = 0.05      #: prior std of the exponent a around the process model's
@@ -38,7 +38,7 @@ class ArcloopGains:
     per_direction: bool = False    #: one correction per travel direction (else one per segment)
     seam_average: bool = False     #: feed back the mean of the last two layers' error on the seam segments
     sharp_seam: bool = False       #: the path's first and last segments (the arc start/stop seam) unsmoothed
-    beta: float | None = None      #: smoothness weight (None: the settings')
+X
     dh_band: float = 3.0           #: increments outside [dh_nom / band, dh_nom * band] teach nothing
 
 
