@@ -38,7 +38,9 @@ class ArcloopGains:
     per_direction: bool = False    #: one correction per travel direction (else one per segment)
     seam_average: bool = False     #: feed back the mean of the last two layers' error on the seam segments
     sharp_seam: bool = False       #: the path's first and last segments (the arc start/stop seam) unsmoothed
-X
+    #: smoothness weight ((mm/s)^-2; None: the loop settings', 0.11 the lab's): lower gives the seam local
+    #: speed freedom (the optimiser has one global weight)
+    beta: float | None = 0.03
     dh_band: float = 3.0           #: increments outside [dh_nom / band, dh_nom * band] teach nothing
 
 
