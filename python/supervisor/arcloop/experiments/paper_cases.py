@@ -120,7 +120,8 @@ def run_case(case: str, layers: int = 105, params: PlantParams | None = None, se
     source = TubeLayers(plan, v_nom, layers)
     # every layer is recorded: a case never pauses (the open-loop cases run past the stand-off limit
     # as the real open-loop run did, and the plant's measurements have no missing segment)
-    loop = LoopSettings(mode=mode, a=model.a, b=model.b, v_min_mm_s=s.v_min_mm_s, v_max_mm_s=s.v_max_mm_s,
+    loop = LoopSettings(mode=mode, controller="lab", a=model.a, b=model.b, v_min_mm_s=s.v_min_mm_s,
+                        v_max_mm_s=s.v_max_mm_s,
                         beta=s.beta, missing_fraction_max=1.0, pause_on_standoff=False)
     with BuildStore.in_memory({"mode": mode, "case": case}) as store:
         store.save_plan(np.array([plan.desired(i + 1) for i in range(layers)]), np.tile(plan.dh_nom, (layers, 1)),
@@ -190,7 +191,8 @@ def run_case_build(case: str, out: str | Path, part: str | Path | None = None, l
     s = settings or CaseSettings()
     mode, model = CASE_MODES[case]
     opts = BuildOptions(part=str(part or default_part()), out=out, cell="twin", model=model, layers=layers,
-                        loop={"mode": mode, "beta": s.beta, "v_min_mm_s": s.v_min_mm_s, "v_max_mm_s": s.v_max_mm_s,
+                        loop={"mode": mode, "controller": "lab", "beta": s.beta, "v_min_mm_s": s.v_min_mm_s,
+                              "v_max_mm_s": s.v_max_mm_s,
                               "pause_on_standoff": pause_on_standoff, "missing_fraction_max": missing_fraction_max},
                         twin=TwinOptions(time_scale=time_scale, seed=seed),
                         live=LiveOptions(enabled=False))   # unattended cases: recorded (build.mcap), not served

@@ -1,0 +1,162 @@
+"""The layer-to-layer controllers (arcloop.control, docs/control.md): each piece against its closed
+form, the lab controller's requests against the study's law, and one short in-process experiment."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from arcloop.control import make_controller
+from arcloop.control.arcloop_law import ArcloopController, ArcloopGains
+from arcloop.control.base import LayerData
+from arcloop.control.ilc import ilc_update, smooth_circular
+from arcloop.control.rls import Rls, batch_least_squares
+from arcloop.control.wait import InterpassWait
+from arcloop.loop.control_law import corrected_targets, speed_request
+from arcloop.loop.sequencer import Sequencer
+from arcloop.loop.settings import LoopSettings
+from arcloop.loop.store import BuildStore
+
+from test_sequencer import N, Controller, Daemon, Plan, Written
+
+
+def test_rls_with_forgetting_equals_the_weighted_batch_least_squares():
+    rng = np.random.default_rng(3)
+    theta0, P0, lam = np.array([-0.4, 1.5]), np.diag([0.05 ** 2, 0.3 ** 2]), 0.8
+    rls = Rls.start(theta0, P0, lam)
+    layers = []
+    for j in range(7):
+        lv = np.log(rng.uniform(3, 17, 12))
+        Phi = np.column_stack([lv, np.ones(lv.size)])
+        y = -0.3 * lv + 1.2 + 0.05 * j + 0.02 * rng.standard_normal(lv.size)   # a model that drifts
+        layers.append((Phi, y))
+        rls.forget()
+        rls.update_batch(Phi, y)
+        np.testing.assert_allclose(rls.theta, batch_least_squares(theta0, P0, lam, layers), rtol=0, atol=1e-10)
+    with pytest.raises(ValueError, match="forgetting factor"):
+        Rls.start(theta0, P0, 0.0)
+
+
+def test_ilc_smoothing_and_update_against_hand_computed_values():
+    r = np.array([4.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(smooth_circular(r), [2.0, 1.0, 0, 0, 0, 1.0])        # (1, 2, 1)/4, closed path
+    r2 = np.array([4.0, np.nan, 0.0, 0.0, 0.0, 0.0])                                 # NaN left out, renormalised
+    np.testing.assert_allclose(smooth_circular(r2), [8 / 3, np.nan, 0, 0, 0, 1.0])
+    sharp = np.array([True, False, False, False, False, False])                     # the seam kept as it is
+    np.testing.assert_allclose(smooth_circular(r, sharp), [4.0, 0, 0, 0, 0, 0])
+    c = np.full(6, 0.5)
+    expected = c + 0.25 * (np.nan_to_num(smooth_circular(r2)) - c)
+    expected[1] = 0.5                                                       # not measured: kept
+    np.testing.assert_allclose(ilc_update(c, r2, 0.25), expected)
+    # a constant residual r is learnt as c_n = r (1 - (1 - g)^n)
+    c = np.zeros(6)
+    for _ in range(5):
+        c = ilc_update(c, np.full(6, 0.2), 0.3)
+    np.testing.assert_allclose(c, 0.2 * (1 - 0.7 ** 5))
+    with pytest.raises(ValueError, match="ILC gain"):
+        ilc_update(c, r, 1.5)
+
+
+def _history(n_layers, a, b, c_true, v):
+    """Layers whose measured increments are exactly exp(b + c_true) v^a."""
+    h = np.zeros(v.size)
+    out = [LayerData(0, 1, True, np.full(v.size, 5.0), h.copy(), h.copy())]
+    for j in range(1, n_layers):
+        h = h + np.exp(b + c_true) * v ** a
+        out.append(LayerData(j, 1 if j % 2 else -1, False, v.copy(), h.copy(), np.zeros(v.size)))
+    return out
+
+
+def test_arcloop_learns_a_segment_deficit_and_asks_the_optimiser_for_more_there():
+    n, a, b = 8, -0.37, 1.215
+    v = np.full(n, 7.0)
+    c_true = np.zeros(n)
+    c_true[3] = np.log(0.8)            # this segment deposits 20 % less than the model says
+    ctl = ArcloopController(a, b, 0.11, ArcloopGains(rls=False, ilc_gain=1.0, sharp_seam=False))
+    hist = _history(6, a, b, c_true, v)
+    theta, c, used = ctl.learn(hist, np.full(n, 1.6))
+    assert used == 5
+    np.testing.assert_allclose(c[1], smooth_circular(c_true), atol=1e-12)   # gain 1: the last smoothed residual
+    req = ctl.request(6, {"dh_nom": np.full(n, 1.6), "direction": -1}, hist)
+    np.testing.assert_allclose(req.targets.dh_target_mm, 1.6 * np.exp(-smooth_circular(c_true)), rtol=1e-12)
+    np.testing.assert_allclose(req.goal_mm, 1.6)
+    assert req.targets.dh_target_mm[3] > 1.6 * 1.1 and req.beta == 0.03
+
+
+def test_arcloop_rls_recovers_a_wrong_model_from_exact_data():
+    n = 12
+    v = np.linspace(4.0, 12.0, n)
+    ctl = ArcloopController(-0.46, 1.65, 0.11, ArcloopGains(ilc=False, rls_forgetting=1.0, rls_sigma_a=1e4,
+                                                            rls_sigma_b=1e4))
+    theta, _, _ = ctl.learn(_history(4, -0.37, 1.215, np.zeros(n), v), np.full(n, 1.6))
+    np.testing.assert_allclose(theta, [-0.37, 1.215], atol=1e-6)   # a weak prior: the data's exact model
+
+
+def test_lab_controller_sends_exactly_the_study_laws_request(tmp_path):
+    settings = LoopSettings(mode="closed", controller="lab", a=-0.37, b=1.215, v_min_mm_s=3.0, v_max_mm_s=17.0)
+    store = BuildStore.create(tmp_path / "b.sqlite", {})
+    p = Plan()
+    store.save_plan(np.vstack([p.layer(i)["h_d"] for i in range(3)]), np.full((3, N), 1.6), np.full((3, N), 7.0),
+                    np.ones(3))
+    errs = {0: np.array([0.1, -0.2, np.nan, 0.3, 0.0, -0.05]), 1: np.array([0.2, 0.1, -0.1, np.nan, 0.4, 0.0])}
+    d = Daemon(heights_of=lambda i: p.layer(i)["h_d"] + errs.get(i, np.zeros(N)))
+    assert Sequencer(store, p, Controller(), d, settings, lambda i, pl, v: Written(i)).run() == "complete"
+    assert len(d.requests) == 2
+    for k, req in enumerate(d.requests):   # layers 1 and 2: the old law on the stored errors, field for field
+        e = store.heights(k)["error_mm"]
+        np.testing.assert_allclose(e, errs[k], atol=1e-12)
+        old = speed_request(corrected_targets(np.full(N, 1.6), e), np.full(N, 7.0), -0.37, 1.215, 3.0, 17.0, 0.11)
+        assert req == old
+    assert store.layer(2).v_cmd.tolist() == [8.0] * N
+
+
+def test_interpass_wait_runs_a_validated_wait_job_before_every_layer_but_the_first(tmp_path):
+    runs, events = [], []
+
+    class Store:
+        def event(self, kind, msg, layer=None, data=None):
+            events.append((kind, layer, data["waited_s"]))
+
+    wait = InterpassWait(45.0, lambda i, s: ("WAIT", i, s), Store())
+    for i in range(3):
+        wait(i, lambda i, job, what: runs.append((job, what)))
+    assert runs == [(("WAIT", 1, 45.0), "interpass wait"), (("WAIT", 2, 45.0), "interpass wait")]
+    assert events == [("interpass", 1, 45.0), ("interpass", 2, 45.0)]
+    with pytest.raises(ValueError):
+        InterpassWait(-1.0, lambda i, s: None, Store())
+
+
+def test_make_controller_names_what_it_expects():
+    assert make_controller("lab", -0.4, 1.6, 0.11).name == "lab"
+    with pytest.raises(ValueError, match="expected one of"):
+        make_controller("pid", -0.4, 1.6, 0.11)
+
+
+def test_wrong_model_process_is_derived_at_run_time(tmp_path):
+    from arcloop.experiments.controllers import derived_process
+    from arcloop.loop.build import MODELS
+
+    out = derived_process("cold", tmp_path)
+    base, wrong = yaml.safe_load(MODELS["cold"].read_text()), yaml.safe_load(out.read_text())
+    assert wrong["a"] == pytest.approx(1.3 * base["a"]) and wrong["b"] == pytest.approx(1.3 * base["b"])
+
+
+def test_short_in_process_experiment_writes_the_summary(tmp_path, capsys):
+    from arcloop.cli import main
+
+    code = main(["experiment", "controllers", "--in-process", "--out", str(tmp_path), "--layers", "8",
+                 "--parts", "bent_tube_45_lab_seam", "--models", "cold"])
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary) == {"lab", "arcloop"}
+    for c in ("lab", "arcloop"):
+        s = summary[c]["bent_tube_45_lab_seam:cold"]
+        assert set(s) == {"true_final_rmse_mm", "true_max_rmse_mm", "final_rmse_mm", "max_rmse_mm",
+                          "standoff_events", "completed_layers", "planned_layers"}
+        assert s["completed_layers"] == s["planned_layers"] == 8
+        assert 0 < s["true_final_rmse_mm"] <= s["true_max_rmse_mm"] < 3.0
+    assert (tmp_path / "controllers.png").stat().st_size > 1000
+    assert "arcloop" in capsys.readouterr().out
+    assert main(["experiment", "controllers", "--in-process", "--out", str(tmp_path), "--parts", "cube"]) == 2
