@@ -34,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="slowest torch speed (mm/s; default: the process YAML's v_min_mm_s)")
     p.add_argument("--v-max", type=float, default=None,
                    help="fastest torch speed (mm/s; default: the process YAML's v_max_mm_s)")
+    p.add_argument("--missing-fraction-max", type=float, default=None, metavar="F",
+                   help="pause when more of a layer's segments than F have no height (default: 0.25)")
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
@@ -141,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         opts = BuildOptions(part=args.part, out=Path(args.out), cell=args.cell, model=args.model, layers=args.layers,
                             loop={"mode": args.mode, "controller": args.controller,
                                   "interpass_wait_s": args.interpass_wait, "beta": args.beta, "v_min_mm_s": args.v_min,
-                                  "v_max_mm_s": args.v_max},
+                                  "v_max_mm_s": args.v_max, "missing_fraction_max": args.missing_fraction_max},
                             twin=twin,
                             dry_run=args.dry_run, reweld_aborted=args.reweld_aborted, live=live)
     try:

@@ -59,7 +59,7 @@ def _median_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def _build_cmd(case: Any, out: Path, seed: int, time_scale: float) -> list[str] | str:
+def _build_cmd(case: Any, out: Path, seed: int, time_scale: float, missing: float) -> list[str] | str:
     from arcloop.experiments.controllers import derived_process, part_file, twin_options_for
 
     twin, why = twin_options_for(case.variant, time_scale, seed)
@@ -68,7 +68,7 @@ def _build_cmd(case: Any, out: Path, seed: int, time_scale: float) -> list[str] 
     model = str(derived_process(case.model, out.parent / "_process")) if case.variant == "model30" else case.model
     cmd = [sys.executable, "-m", "arcloop", "build", str(part_file(case.part)), "--cell", "twin", "--controller",
            case.controller, "--model", model, "--out", str(out), "--time-scale", f"{time_scale:g}", "--seed",
-           str(seed), "--no-live", "--json"]
+           str(seed), "--no-live", "--json", "--missing-fraction-max", f"{missing:g}"]
     if case.variant == "drop30":
         cmd += ["--twin-frame-drop", "0.3"]
     elif case.variant == "offset1s":
@@ -100,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.in_process and (out / "summary.json").exists():
         print(f"arcloop experiment: error: {out} already holds an experiment (summary.json): choose a new --out")
         return 2
-    cases = [X.ControllerCase(c, p, m) for c in ctrls for p in parts for m in models]
+    # paired: the two controllers of a case run side by side (a cut-short experiment still compares them)
+    cases = [X.ControllerCase(c, p, m) for p in parts for m in models for c in ctrls]
     if args.robustness:
         cases += [X.ControllerCase(c, args.robustness_part, "cold", v) for c in ctrls for v in X.VARIANTS]
     out.mkdir(parents=True, exist_ok=True)
@@ -130,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         def one(job: tuple[X.ControllerCase, int, Path]) -> tuple[X.ControllerCase, int]:
             case, seed, d = job
             r = X.ControllerCase(case.controller, case.part, case.model, case.variant, out=str(d))
-            cmd = _build_cmd(case, d, seed, args.time_scale)
+            cmd = _build_cmd(case, d, seed, args.time_scale, args.missing_fraction_max)
             if isinstance(cmd, str):
                 r.note = cmd
                 return r, seed
