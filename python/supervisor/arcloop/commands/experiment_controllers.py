@@ -76,6 +76,25 @@ def _build_cmd(case: Any, out: Path, seed: int, time_scale: float, missing: floa
     return cmd
 
 
+def _write(out: Path, results: list, seeds: list[int], partial: bool) -> tuple[dict, dict]:
+    """summary.json, goal.json and the plot of ``results`` so far (atomically; ``partial``: no plot yet)."""
+    from arcloop.experiments import controllers as X
+    from arcloop.util.atomic import write_bytes
+
+    summary: dict[str, dict[str, Any]] = {}
+    grouped: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r, seed in results:
+        grouped.setdefault((r.controller, r.key), []).append({**r.summary(), "seed": seed})
+    for (c, key), entries in grouped.items():
+        summary.setdefault(c, {})[key] = _median_entry(entries)
+    goal = X.goal_check(summary)
+    write_bytes(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
+    write_bytes(out / "goal.json", (json.dumps(goal, indent=2) + "\n").encode())
+    if not partial:
+        X.plot_cases([r for r, s in results if s == seeds[0]], out / "controllers.png")
+    return summary, goal
+
+
 def run(args: argparse.Namespace) -> int:
     from arcloop.experiments import controllers as X
     from arcloop.util.atomic import write_bytes
@@ -143,18 +162,20 @@ def run(args: argparse.Namespace) -> int:
                 code = subprocess.run(cmd, stdout=logf, stderr=subprocess.STDOUT).returncode
             return X.read_case(r, d, code), seed
 
+        import threading
+
+        lock = threading.Lock()
+
+        def done(job: tuple[X.ControllerCase, int, Path]) -> tuple[X.ControllerCase, int]:
+            r = one(job)
+            with lock:   # the table so far after every case: an experiment cut short keeps what it measured
+                results.append(r)
+                _write(out, results, seeds, partial=True)
+            return r
+
         with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-            results = list(pool.map(one, jobs))
-    summary: dict[str, dict[str, Any]] = {}
-    grouped: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for r, seed in results:
-        grouped.setdefault((r.controller, r.key), []).append({**r.summary(), "seed": seed})
-    for (c, key), entries in grouped.items():
-        summary.setdefault(c, {})[key] = _median_entry(entries)
-    goal = X.goal_check(summary)
-    write_bytes(out / "summary.json", (json.dumps(summary, indent=2) + "\n").encode())
-    write_bytes(out / "goal.json", (json.dumps(goal, indent=2) + "\n").encode())
-    X.plot_cases([r for r, s in results if s == seeds[0]], out / "controllers.png")
+            list(pool.map(done, jobs))
+    summary, goal = _write(out, results, seeds, partial=False)
     f = lambda x: f"{x:6.2f}" if x is not None else f"{'-':>6s}"  # noqa: E731
     print(f"{'controller':10s} {'case':36s} {'true fin':>8s} {'true max':>8s} {'meas fin':>8s} {'stand-off':>9s} "
           f"{'layers':>9s}  note")
