@@ -244,8 +244,9 @@ def test_ir_interpass_rule_waits_on_the_controller_until_the_part_cools(tmp_path
                                       "ir_max_wait_s": 600.0}}
     (tmp_path / "proc.yaml").write_text(yaml.safe_dump(proc))
     out = tmp_path / "build"
+    # the IR rule alone (--interpass-wait 0: no arcloop wait before it)
     r = _build(str(PART), "--cell", "twin", "--out", str(out), "--layers", "3", "--model", str(tmp_path / "proc.yaml"),
-               "--time-scale", "50")
+               "--time-scale", "50", "--interpass-wait", "0")
     assert r.returncode == 0, r.stderr[-3000:]
     with sqlite3.connect(out / "build.sqlite") as c:
         waits = {layer: json.loads(d) for layer, d in c.execute("SELECT layer, data FROM events WHERE kind = 'interpass'")}

@@ -48,7 +48,8 @@ def test_a_stock_twin_builds_through_hses_and_gige_vision(tmp_path):
     out = tmp_path / "b"
     r = subprocess.run([sys.executable, "-m", "arcloop", "build", str(REPO / "config" / "parts" / "bent_tube_45.yaml"),
                         "--cell", "twin", "--config", str(STOCK), "--layers", "4", "--out", str(out),
-                        "--live-port", "0", "--time-scale", "5", "--json"],
+                        "--live-port", "0", "--time-scale", "5", "--json",
+                        "--interpass-wait", "0"],   # at 5x arcloop's 60 s wait would add 36 s of wall time
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     summary = _last_json(r.stdout)
