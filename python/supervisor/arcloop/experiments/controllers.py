@@ -2,8 +2,9 @@
 
 Each case is (controller, part, model start): ``lab`` or ``arcloop`` on ``bent_tube_45``,
 ``bent_tube_45_lab_seam`` and ``bent_tube_90`` from the ``cold`` or the ``hot`` process model.
-Through the real loop (:func:`run_build_case`: ``arcloop build PART --cell twin --controller C
---model M``, figures from the build's report.json, true ones from the twin) or in process
+Through the real loop (``arcloop build PART --cell twin --controller C --model M``, one process per
+case, :mod:`arcloop.commands.experiment_controllers`; :func:`read_case` takes the figures from the
+build's report.json, the true ones from the twin) or in process
 (:func:`run_inprocess_case`: the real Sequencer against the plant, :mod:`arcloop.experiments.inprocess`).
 
 Robustness variants (``variant``): ``model30`` the process model's exponent and intercept both
@@ -82,6 +83,10 @@ class ControllerCase:
 class WaitingCell(InProcessCell):
     """The in-process cell with the wait job of an interpass rule: the plant cools for its seconds."""
 
+    def __init__(self, plant: Plant, plan: Any, interlayer_s: float) -> None:
+        super().__init__(plant, plan, interlayer_s)
+        self._waits: dict[str, float] = {}
+
     def dwell_job(self, i: int, seconds: float) -> InProcessJob:
         job = InProcessJob(f"TUBE_W{i + 1:03d}", np.zeros(0))
         job.files = {f"{job.main}.JBI": "\r\n".join(["/JOB", f"//NAME {job.main}", "//POS", "///NPOS 0,0,0,0,0,0",
@@ -117,7 +122,6 @@ def run_inprocess_case(controller: str, part: str, model: str, seed: int = 0, la
     v_nom = np.clip(law.speed(plan.dh_nom), 3.0, 17.0)
     n = plan.n_segments
     cell = WaitingCell(Plant(params, n, plan.segment_length_mm, seed=seed), plan, interlayer_s)
-    cell._waits = {}
     source = TubeLayers(plan, v_nom, plan.layers)
     loop = LoopSettings(mode="closed", controller=controller, a=law.a, b=law.b, beta=beta, missing_fraction_max=1.0,
                         pause_on_standoff=False, **({} if wait_s is None else {"interpass_wait_s": wait_s}))
@@ -182,33 +186,6 @@ def twin_options_for(variant: str | None, time_scale: float, seed: int) -> tuple
             return None, "not run: this twin has no TwinOptions.camera_time_offset_s (issue 15)"
         extra["camera_time_offset_s"] = 1.0
     return TwinOptions(time_scale=time_scale, seed=seed, **extra), None
-
-
-def run_build_case(controller: str, part: str, model: str, out: Path, seed: int = 0, time_scale: float = 100.0,
-                   variant: str | None = None, layers: int | None = None) -> ControllerCase:
-    """One case through the real loop: ``arcloop build PART --cell twin --controller C --model M``."""
-    from arcloop.live.session import LiveOptions
-    from arcloop.loop.build import Build, BuildOptions
-    from arcloop.loop.sequencer import Paused
-
-    case = ControllerCase(controller, part, model, variant, out=str(out))
-    twin, why = twin_options_for(variant, time_scale, seed)
-    if twin is None:
-        case.note = why
-        return case
-    model_arg = str(derived_process(model, Path(out).parent / "_process")) if variant == "model30" else model
-    opts = BuildOptions(part=str(part_file(part)), out=Path(out), cell="twin", model=model_arg, layers=layers,
-                        loop={"mode": "closed", "controller": controller}, twin=twin, live=LiveOptions(enabled=False))
-    log.info("%s %s: arcloop build %s --cell twin --controller %s --model %s --out %s", controller, case.key,
-             opts.part, controller, model_arg, out)
-    try:
-        code = Build(opts, resume=False).run()
-    except Paused as p:
-        code, case.note = 3, f"paused: {p}"
-    except Exception as e:  # noqa: BLE001 - one failed case must not lose the others
-        log.exception("%s %s: the build failed", controller, case.key)
-        code, case.note = 1, f"failed: {type(e).__name__}: {e}"
-    return read_case(case, Path(out), code)
 
 
 def read_case(case: ControllerCase, out: Path, code: int) -> ControllerCase:
