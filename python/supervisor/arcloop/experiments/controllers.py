@@ -221,7 +221,8 @@ def goal_check(summary: dict[str, dict[str, dict[str, Any]]]) -> dict[str, dict[
         lf = lab.get("true_final_rmse_mm")
         out[key] = {"final_ok": f is not None and f <= GOAL_FINAL_MM, "max_ok": m is not None and m <= GOAL_MAX_MM,
                     "no_standoff": s.get("standoff_events", 1) == 0,
-                    "all_layers": s.get("completed_layers") == s.get("planned_layers") and bool(s.get("planned_layers")),
+                    "all_layers": bool(s.get("planned_layers"))
+                    and s.get("completed_layers") == s.get("planned_layers"),
                     "half_of_lab": f is not None and lf is not None and f <= GOAL_SHARE_OF_LAB * lf}
         out[key]["met"] = all(out[key].values())
     return out
@@ -249,7 +250,8 @@ def plot_cases(cases: list[ControllerCase], path: Path) -> None:
             if c.variant:
                 color = {"model30": "tab:green", "drop30": "tab:purple", "offset1s": "tab:brown"}[c.variant]
             y = np.asarray(c.true_rmse_mm, float)
-            ax.plot(np.arange(1, y.size + 1), y, style, color=color, lw=1, label=f"{c.controller} {c.key.split(':', 1)[1]}")
+            label = f"{c.controller} {c.key.split(':', 1)[1]}"
+            ax.plot(np.arange(1, y.size + 1), y, style, color=color, lw=1, label=label)
         ax.axhline(GOAL_FINAL_MM, color="k", lw=0.6, ls=":")
         ax.set_yscale("log")
         ax.set_title(part)

@@ -42,7 +42,8 @@ class LoopSettings:
                                               "real open-loop run did).")
 
     def validate(self) -> None:
-        for name in ("a", "b", "interpass_wait_s", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max", "job_timeout_s",
+        for name in ("a", "b", "interpass_wait_s", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max",
+                     "job_timeout_s",
                      "heights_timeout_s"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name}: must be a finite number, got {getattr(self, name)}")
