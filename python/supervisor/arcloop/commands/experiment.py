@@ -52,6 +52,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     c.add_argument("--robustness", action="store_true",
                    help="controllers: also the robustness runs (wrong model, dropped frames, camera clock offset)")
     c.add_argument("--robustness-part", default="bent_tube_45", help="controllers: the part of the robustness runs")
+    c.add_argument("--resumes", type=int, default=2,
+                   help="controllers, real loop: resume a build paused on layers without heights (a twin starved "
+                        "of CPU) up to this many times (default: 2; 0: never)")
     c.add_argument("--jobs", type=int, default=2, help="controllers, real loop: builds at a time (default: 2)")
 
 

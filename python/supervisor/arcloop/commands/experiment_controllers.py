@@ -95,6 +95,14 @@ def _write(out: Path, results: list, seeds: list[int], partial: bool) -> tuple[d
     return summary, goal
 
 
+def _paused_on_missing_heights(build: Path) -> bool:
+    try:
+        pauses = json.loads((build / "report.json").read_text()).get("pauses") or []
+    except (OSError, ValueError):
+        return False
+    return bool(pauses) and "have no height" in str(pauses[-1])
+
+
 def run(args: argparse.Namespace) -> int:
     from arcloop.experiments import controllers as X
     from arcloop.util.atomic import write_bytes
@@ -108,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--seeds: expected comma-separated seeds 0..{2**32 - 1}, got {args.seeds!r}")
         if args.robustness_part not in X.PARTS:
             raise ValueError(f"--robustness-part: expected one of {list(X.PARTS)}, got {args.robustness_part!r}")
+        if args.resumes < 0:
+            raise ValueError(f"--resumes: expected >= 0, got {args.resumes}")
         if args.jobs < 1:
             raise ValueError(f"--jobs: expected >= 1, got {args.jobs}")
         if args.time_scale <= 0:
@@ -160,7 +170,18 @@ def run(args: argparse.Namespace) -> int:
             log.info("%s %s seed %d: %s", case.controller, case.key, seed, " ".join(cmd))
             with open(d.parent / f"{d.name}.log", "wb") as logf:
                 code = subprocess.run(cmd, stdout=logf, stderr=subprocess.STDOUT).returncode
-            return X.read_case(r, d, code), seed
+                resumed = 0
+                # A twin starved of CPU loses camera frames: a layer without heights pauses the build (as it
+                # should). The operator's answer, resume, is what the experiment does (up to --resumes times);
+                # the case's note says so. Any other pause (stand-off, a fault) stays a result.
+                while code == 3 and resumed < args.resumes and _paused_on_missing_heights(d):
+                    resumed += 1
+                    code = subprocess.run([sys.executable, "-m", "arcloop", "build", "--resume", str(d), "--no-live",
+                                           "--json"], stdout=logf, stderr=subprocess.STDOUT).returncode
+            r = X.read_case(r, d, code)
+            if resumed:
+                r.note = f"resumed {resumed}x after layers without heights" + (f"; {r.note}" if r.note else "")
+            return r, seed
 
         import threading
 
