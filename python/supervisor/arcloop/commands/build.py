@@ -18,6 +18,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", default="closed", choices=["open", "closed"],
                    help="closed: correct each layer from the measured heights; open: the nominal speeds")
     p.add_argument("--model", default="hot", help="cold, hot or a process YAML")
+    p.add_argument("--controller", default=None, choices=["arcloop", "lab"],
+                   help="closed loop: arcloop (default: the learning controller with its interpass wait, "
+                        "docs/control.md) or lab (the study's law: fixed model, unity gain)")
+    p.add_argument("--interpass-wait", type=float, default=None, metavar="S",
+                   help="controller arcloop: wait S seconds on the controller before every layer but the first "
+                        "(default: 60; 0: none)")
     p.add_argument("--out", help="the build folder (build.sqlite, plan, report)")
     p.add_argument("--resume", metavar="DIR", help="continue the build in DIR at its first unfinished layer")
     p.add_argument("--layers", type=int, default=None, help="build only the first N layers (a shortened part)")
@@ -28,6 +34,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="slowest torch speed (mm/s; default: the process YAML's v_min_mm_s)")
     p.add_argument("--v-max", type=float, default=None,
                    help="fastest torch speed (mm/s; default: the process YAML's v_max_mm_s)")
+    p.add_argument("--missing-fraction-max", type=float, default=None, metavar="F",
+                   help="pause when more of a layer's segments than F have no height (default: 0.25)")
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
@@ -146,8 +154,9 @@ def run(args: argparse.Namespace) -> int:
                 print(f"arcloop build: error: {problem}", file=sys.stderr)
             return 2
         opts = BuildOptions(part=args.part, out=Path(args.out), cell=args.cell, model=args.model, layers=args.layers,
-                            loop={"mode": args.mode, "beta": args.beta, "v_min_mm_s": args.v_min,
-                                  "v_max_mm_s": args.v_max},
+                            loop={"mode": args.mode, "controller": args.controller,
+                                  "interpass_wait_s": args.interpass_wait, "beta": args.beta, "v_min_mm_s": args.v_min,
+                                  "v_max_mm_s": args.v_max, "missing_fraction_max": args.missing_fraction_max},
                             twin=twin,
                             dry_run=args.dry_run, reweld_aborted=args.reweld_aborted, live=live)
     try:
