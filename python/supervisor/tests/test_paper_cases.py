@@ -144,8 +144,8 @@ def test_real_loop_four_cases_on_a_shortened_part(tmp_path):
     assert list(summary) == list(CASES)
     expect = {"OC": ("open", "cold"), "OH": ("open", "hot"), "CC": ("closed", "cold"), "CH": ("closed", "hot")}
     for c, s in summary.items():
-        assert set(s) <= {"max_rmse_mm", "final_rmse_mm", "layers", "paused"}
-        assert {"max_rmse_mm", "final_rmse_mm", "layers"} <= set(s)
+        assert set(s) <= {"max_rmse_mm", "final_rmse_mm", "true_max_rmse_mm", "true_final_rmse_mm", "layers", "paused"}
+        assert {"max_rmse_mm", "final_rmse_mm", "true_max_rmse_mm", "true_final_rmse_mm", "layers"} <= set(s)
         report = json.loads((out / c / "report.json").read_text())
         store = _store_figures(out / c / "build.sqlite")
         # the case is the build it says it is
@@ -155,6 +155,7 @@ def test_real_loop_four_cases_on_a_shortened_part(tmp_path):
         assert s["layers"] == report["completed_layers"] == len(store["layers"])
         assert s["final_rmse_mm"] == report["final_rmse_mm"]
         assert s["max_rmse_mm"] == report["max_rmse_mm"]
+        assert s["true_final_rmse_mm"] == report["true_final_rmse_mm"] and s["true_max_rmse_mm"] == report["true_max_rmse_mm"]
         assert s["final_rmse_mm"] == pytest.approx(store["rmse"][-1], rel=1e-12)
         assert s["max_rmse_mm"] == pytest.approx(max(store["rmse"]), rel=1e-12)
         if "paused" in s:     # a pause is recorded with the layers done so far
@@ -188,6 +189,7 @@ def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
         def run(self):
             paused = self.opts.loop["mode"] == "open" and self.opts.model == "cold"
             rep = {"completed_layers": 3 if paused else 4, "max_rmse_mm": 2.5, "final_rmse_mm": 2.0,
+                   "true_max_rmse_mm": 2.75, "true_final_rmse_mm": 2.25,
                    "layers": [], "pauses": [reason] if paused else []}
             self.opts.out.mkdir(parents=True, exist_ok=True)
             (self.opts.out / "report.json").write_text(json.dumps(rep))
@@ -197,9 +199,10 @@ def test_a_paused_case_is_recorded_not_failed(tmp_path, monkeypatch):
     out = tmp_path / "p"
     assert main(["experiment", "paper-cases", "--out", str(out), "--layers", "4"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["OC"] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, "layers": 3, "paused": reason}
+    true = {"true_max_rmse_mm": 2.75, "true_final_rmse_mm": 2.25}
+    assert summary["OC"] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, **true, "layers": 3, "paused": reason}
     for c in ("OH", "CC", "CH"):
-        assert summary[c] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, "layers": 4}
+        assert summary[c] == {"max_rmse_mm": 2.5, "final_rmse_mm": 2.0, **true, "layers": 4}
 
 
 @pytest.mark.parametrize("pause", [True, False])

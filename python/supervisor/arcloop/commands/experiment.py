@@ -134,7 +134,10 @@ def run(args: argparse.Namespace) -> int:
     plot_rmse(results, out / "rmse_per_layer.png", real, label=label)
 
     # the real run's RMS error at the case's last angled layer (the real runs have 105)
-    print(f"{'case':5s} {'max RMSE':>9s} {'final RMSE':>11s} {'layers':>7s} {'real same layer':>16s}  note")
+    true_cols = not args.in_process   # a twin build's report carries the plant's true figures
+    print(f"{'case':5s} {'max RMSE':>9s} {'final RMSE':>11s} "
+          + (f"{'true max':>9s} {'true final':>11s} " if true_cols else "")
+          + f"{'layers':>7s} {'real same layer':>16s}  note")
     for c, r in results.items():
         s = summary[c]
         rf = real[c][min(r.rmse_mm.size, real[c].size) - 1] if c in real and r.rmse_mm.size else None
@@ -147,7 +150,9 @@ def run(args: argparse.Namespace) -> int:
                 notes.append(f"{len(r.standoff_layers)} layers past the stand-off limit (first: build layer "
                              f"{r.standoff_layers[0]})")
             note = "; ".join(n for n in notes if n) + f"  [{r.out}]"
-        print(f"{c:5s} {_fmt(s['max_rmse_mm'], 9)} {_fmt(s['final_rmse_mm'], 11)} {s['layers']:7d} "
+        true = (f"{_fmt(s.get('true_max_rmse_mm'), 9)} {_fmt(s.get('true_final_rmse_mm'), 11)} "
+                if true_cols else "")
+        print(f"{c:5s} {_fmt(s['max_rmse_mm'], 9)} {_fmt(s['final_rmse_mm'], 11)} {true}{s['layers']:7d} "
               f"{_fmt(rf, 16)}  {note}")
     print(f"wrote {out / 'summary.json'} and {out / 'rmse_per_layer.png'}")
     if any("failed" in s for s in summary.values()):

@@ -155,6 +155,7 @@ class BuildCaseResult:
         """The case's entry of summary.json, taken from its report.json."""
         r = self.report or {}
         s: dict = {"max_rmse_mm": r.get("max_rmse_mm"), "final_rmse_mm": r.get("final_rmse_mm"),
+                   "true_max_rmse_mm": r.get("true_max_rmse_mm"), "true_final_rmse_mm": r.get("true_final_rmse_mm"),
                    "layers": int(r.get("completed_layers", 0))}
         if self.paused is not None:
             s["paused"] = self.paused
