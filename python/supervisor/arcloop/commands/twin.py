@@ -231,7 +231,6 @@ def _run_dx200(args: argparse.Namespace) -> int:
     import os
     import signal
     import sys
-    import threading
     import time
 
     from arcloop.twin.dx200.emulator import Dx200Emulator, parse_host_port
@@ -272,18 +271,29 @@ def _run_dx200(args: argparse.Namespace) -> int:
     return 0
 
 
+def _real_data(args: argparse.Namespace, command: str) -> Path | None:
+    """The folder of the real builds' CSVs (``--data``, default the project's fixtures), or None after
+    saying why on stderr."""
+    from arcloop.util.paths import REAL_RUNS_DIR
+
+    data = Path(args.data) if args.data else REAL_RUNS_DIR
+    if not data.is_dir():
+        print(f"arcloop twin {command}: error: {data}: no such folder (expected the rpi_bent_tube CSVs)",
+              file=sys.stderr)
+        return None
+    return data
+
+
 def _run_calibrate(args: argparse.Namespace) -> int:
     import yaml
 
     from arcloop.config import schema
     from arcloop.twin.calibrate import calibrate
-    from arcloop.util.paths import CONFIG_DIR, REAL_RUNS_DIR
+    from arcloop.util.paths import CONFIG_DIR
     from arcloop.twin.plant import write_atomic
 
-    data = Path(args.data) if args.data else REAL_RUNS_DIR
-    if not data.is_dir():
-        print(f"arcloop twin calibrate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)",
-              file=sys.stderr)
+    data = _real_data(args, "calibrate")
+    if data is None:
         return 2
     # checked before the fit (minutes): the committed plant is replaced only when asked
     out = Path(args.out) if args.out else CONFIG_DIR / "twin" / ("plant.yaml" if args.overwrite
@@ -315,12 +325,9 @@ def _run_validate(args: argparse.Namespace) -> int:
     from arcloop.twin.calibrate import _plain
     from arcloop.twin.plant import write_atomic
     from arcloop.twin.validate import markdown, validate
-    from arcloop.util.paths import REAL_RUNS_DIR
 
-    data = Path(args.data) if args.data else REAL_RUNS_DIR
-    if not data.is_dir():
-        print(f"arcloop twin validate: error: {data}: no such folder (expected the rpi_bent_tube CSVs)",
-              file=sys.stderr)
+    data = _real_data(args, "validate")
+    if data is None:
         return 2
     if args.draws < 2 or not 0.0 < args.level < 1.0 or (args.layers is not None and args.layers < 12):
         print("arcloop twin validate: error: expected --draws >= 2, 0 < --level < 1, --layers >= 12",
