@@ -104,6 +104,23 @@ def _upload(c: Dx200Client, written) -> None:
         c.upload_job(f, text)
 
 
+def _run_and_hold_at(c: Dx200Client, written, at: set[tuple[str, int]]) -> None:
+    """Uploads and starts the layer's job, waits until it executes one of the (job, line)s ``at``, then
+    stops it as the supervisor does: HOLD, then servo off."""
+    _upload(c, written)
+    c.svon(True)
+    c.start(written.main)
+    deadline = time.monotonic() + 30
+    while True:
+        q = c.rjseq()
+        if (q.job.upper(), q.line) in at:
+            break
+        assert time.monotonic() < deadline
+        time.sleep(0.002)
+    c.hold(True)
+    c.svon(False)
+
+
 def _ref_plant(cell: TwinCell, params: PlantParams) -> Plant:
     """A plant like the twin's at its start (same seed, the bare table)."""
     ref = Plant(params, cell.plan.n_segments, cell.plant.segment_length_mm, seed=cell.s.seed)
@@ -124,15 +141,7 @@ def test_hold_mid_layer_deposits_the_layer_up_to_where_the_arc_went_out(plan):
     cell.emu.start()
     try:
         with _client(cell) as c:
-            _upload(c, written)
-            c.svon(True)
-            c.start(written.main)
-            deadline = time.monotonic() + 30
-            while c.rjseq().line not in lines[20:30]:
-                assert time.monotonic() < deadline
-                time.sleep(0.005)
-            c.hold(True)                                     # what the supervisor does: HOLD, then servo off
-            c.svon(False)
+            _run_and_hold_at(c, written, {(written.main.upper(), line) for line in lines[20:30]})
             stopped = c.rjseq()
             st = cell.status()
             mid = cell.plant.segment_heights()
@@ -293,15 +302,7 @@ def test_a_split_layer_held_in_its_second_part_deposits_exactly_what_was_welded(
     cell.emu.start()
     try:
         with _client(cell) as c:
-            _upload(c, written)
-            c.svon(True)
-            c.start(written.main)
-            deadline = time.monotonic() + 30
-            while (c.rjseq().job.upper(), c.rjseq().line) not in second[len(second) // 2:]:
-                assert time.monotonic() < deadline
-                time.sleep(0.002)
-            c.hold(True)
-            c.svon(False)
+            _run_and_hold_at(c, written, set(second[len(second) // 2:]))
             st = cell.status()
             mid = cell.plant.segment_heights()
     finally:
