@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <iomanip>
 #include <limits>
+#include <sstream>
 
 #include "arcloop/util/log.h"
 #include "arcloop/util/throw.h"
@@ -369,7 +371,8 @@ void LayerMonitor::PublishLoop() {
     // Finished layers (reliable).
     if (ActiveLayer* done = finished_.exchange(nullptr, std::memory_order_acq_rel)) {
       std::unique_ptr<ActiveLayer> layer(done);
-      const std::vector<SegmentHeight> result = layer->aggregator.Finish();
+      AggregateSummary summary;
+      const std::vector<SegmentHeight> result = layer->aggregator.Finish(&summary);
       nlohmann::json h = nlohmann::json::array(), count = nlohmann::json::array(),
                      spread = nlohmann::json::array(), missing = nlohmann::json::array(),
                      rejected = nlohmann::json::array(), poor = nlohmann::json::array();
@@ -386,7 +389,9 @@ void LayerMonitor::PublishLoop() {
       nlohmann::json msg = {{"layer", layer->layer},  {"job", layer->job},          {"segments", result.size()},
                             {"height_mm", h},         {"count", count},             {"spread_mm", spread},
                             {"missing", missing},     {"missing_segments", n_missing}, {"rejected", rejected},
-                            {"poor", poor},           {"frames", layer->frames},    {"observations", layer->observations}};
+                            {"poor", poor},           {"frames", layer->frames},    {"observations", layer->observations},
+                            {"quality_median_mm", NumberOrNull(summary.quality_median_mm)},
+                            {"quality_gate_mm", summary.quality_gate_mm}};
       {
         std::lock_guard<std::mutex> lock(heights_mu_);
         heights_[layer->layer] = msg;
@@ -394,8 +399,14 @@ void LayerMonitor::PublishLoop() {
       }
       layers_finished_.fetch_add(1);
       bus_.Put(keys_.LayerHeights(layer->layer), msg.dump(), Delivery::kReliable);
+      std::ostringstream gate;  // said only when the steady miss has moved the gate up
+      if (summary.quality_gate_mm > layer->aggregator.options().max_quality) {
+        gate << std::fixed << std::setprecision(2) << "; quality gate " << summary.quality_gate_mm
+             << " mm: the rays miss the torch axis by " << summary.quality_median_mm
+             << " mm median (hand-eye calibration?)";
+      }
       Log(LogLevel::kInfo, "layer ", layer->layer, ": heights published (", layer->observations, " observations in ",
-          layer->frames, " frames, ", n_missing, " of ", result.size(), " segments missing)");
+          layer->frames, " frames, ", n_missing, " of ", result.size(), " segments missing", gate.str(), ")");
     }
     if (stopping) return;
   }

@@ -19,6 +19,7 @@ void SegmentAggregatorOptions::Validate() const {
   ARCLOOP_THROW_UNLESS(reject_k > 0, "reject_k: expected > 0, got ", reject_k);
   ARCLOOP_THROW_UNLESS(min_scale > 0, "min_scale: expected > 0 mm, got ", min_scale);
   ARCLOOP_THROW_UNLESS(max_quality > 0, "max_quality: expected > 0 mm, got ", max_quality);
+  ARCLOOP_THROW_UNLESS(quality_excess > 0, "quality_excess: expected > 0 mm, got ", quality_excess);
   ARCLOOP_THROW_UNLESS(max_per_segment >= 1 && max_per_segment <= 1000000,
                        "max_per_segment: expected 1..1000000, got ", max_per_segment);
 }
@@ -29,6 +30,7 @@ SegmentAggregator::SegmentAggregator(int n_segments, const SegmentAggregatorOpti
   ARCLOOP_THROW_UNLESS(n_segments >= 1 && n_segments <= 100000, "n_segments: expected 1..100000, got ",
                        n_segments);
   heights_.resize(static_cast<size_t>(n_segments) * options_.max_per_segment);
+  qualities_.resize(heights_.size());
   counts_.assign(n_segments, 0);
   totals_.assign(n_segments, 0);
   poor_.assign(n_segments, 0);
@@ -40,7 +42,7 @@ bool SegmentAggregator::Add(int segment, double height, double quality) {
     return false;
   }
   ++totals_[segment];
-  if (!std::isfinite(height) || !(quality <= options_.max_quality)) {
+  if (!std::isfinite(height) || !std::isfinite(quality)) {
     ++poor_[segment];
     return true;
   }
@@ -49,7 +51,9 @@ bool SegmentAggregator::Add(int segment, double height, double quality) {
     ++overflow_;
     return false;
   }
-  heights_[static_cast<size_t>(segment) * options_.max_per_segment + n] = height;
+  const size_t i = static_cast<size_t>(segment) * options_.max_per_segment + n;
+  heights_[i] = height;
+  qualities_[i] = quality;  // gated in Finish, against the whole layer's median
   ++n;
   return true;
 }
@@ -62,9 +66,29 @@ void SegmentAggregator::Reset() {
   overflow_ = 0;
 }
 
-std::vector<SegmentHeight> SegmentAggregator::Finish() const {
+AggregateSummary SegmentAggregator::Summary() const {
+  AggregateSummary r;
+  std::vector<double> q;
+  for (int s = 0; s < n_segments_; ++s) {
+    const double* p = &qualities_[static_cast<size_t>(s) * options_.max_per_segment];
+    q.insert(q.end(), p, p + counts_[s]);
+    r.poor += poor_[s];
+  }
+  r.observations = static_cast<int>(q.size());
+  r.quality_median_mm = q.empty() ? kNaN : Median(&q);
+  // The chain's steady miss (a hand-eye calibration error) moves the gate up; never below max_quality.
+  r.quality_gate_mm = q.empty() ? options_.max_quality
+                                : std::max(options_.max_quality, r.quality_median_mm + options_.quality_excess);
+  for (double x : q) r.poor += x > r.quality_gate_mm ? 1 : 0;
+  return r;
+}
+
+std::vector<SegmentHeight> SegmentAggregator::Finish(AggregateSummary* summary) const {
+  const AggregateSummary layer = Summary();
+  if (summary != nullptr) *summary = layer;
+  const double gate = layer.quality_gate_mm;
   std::vector<SegmentHeight> out(n_segments_);
-  std::vector<double> values, deviations;
+  std::vector<double> accepted, values, deviations;
   for (int s = 0; s < n_segments_; ++s) {
     SegmentHeight& r = out[s];
     r.segment = s;
@@ -72,9 +96,18 @@ std::vector<SegmentHeight> SegmentAggregator::Finish() const {
     r.poor = poor_[s];
     r.height = r.median = r.spread = kNaN;
     r.missing = true;
-    const int n = counts_[s];
+    const size_t first = static_cast<size_t>(s) * options_.max_per_segment;
+    accepted.clear();
+    for (int i = 0; i < counts_[s]; ++i) {
+      if (qualities_[first + i] <= gate) {
+        accepted.push_back(heights_[first + i]);
+      } else {
+        ++r.poor;  // step 1: the ray missed the axis by much more than the layer's steady miss
+      }
+    }
+    const int n = static_cast<int>(accepted.size());
     if (n == 0) continue;
-    const double* h = &heights_[static_cast<size_t>(s) * options_.max_per_segment];
+    const double* h = accepted.data();
     values.assign(h, h + n);
     const double median = Median(&values);
     deviations.resize(n);

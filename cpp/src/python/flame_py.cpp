@@ -6,6 +6,7 @@
 
 #include <cstring>
 #include <limits>
+#include <optional>
 #include <string>
 
 #include "arcloop/camera/camera_model.h"
@@ -202,37 +203,55 @@ ARCLOOP_PYBIND(flame) {
       .def_readonly("total", &SegmentHeight::total)
       .def_readonly("missing", &SegmentHeight::missing);
 
+  py::class_<AggregateSummary>(m, "AggregateSummary",
+                               "The layer's quality gate: gate = max(max_quality, median + quality_excess) (mm).")
+      .def_readonly("quality_median_mm", &AggregateSummary::quality_median_mm)
+      .def_readonly("quality_gate_mm", &AggregateSummary::quality_gate_mm)
+      .def_readonly("observations", &AggregateSummary::observations)
+      .def_readonly("poor", &AggregateSummary::poor);
+
   const SegmentAggregatorOptions agg_defaults;
   py::class_<SegmentAggregator>(m, "SegmentAggregator",
-                                "Per-segment robust mean: median, MAD scale, keep |h - median| <= reject_k scaled "
+                                "Per-segment robust mean: drop quality > max(max_quality, layer median quality + "
+                                "quality_excess), then median, MAD scale, keep |h - median| <= reject_k scaled "
                                 "MADs; fewer than min_count kept -> missing.")
       .def(py::init([](int n_segments, int min_count, double reject_k, double min_scale, double max_quality,
-                       int max_per_segment) {
+                       double quality_excess, int max_per_segment) {
              SegmentAggregatorOptions o;
              o.min_count = min_count;
              o.reject_k = reject_k;
              o.min_scale = min_scale;
              o.max_quality = max_quality;
+             o.quality_excess = quality_excess;
              o.max_per_segment = max_per_segment;
              return SegmentAggregator(n_segments, o);
            }),
            py::arg("n_segments"), py::kw_only(), py::arg("min_count") = agg_defaults.min_count,
            py::arg("reject_k") = agg_defaults.reject_k, py::arg("min_scale") = agg_defaults.min_scale,
            py::arg("max_quality") = agg_defaults.max_quality,
+           py::arg("quality_excess") = agg_defaults.quality_excess,
            py::arg("max_per_segment") = agg_defaults.max_per_segment)
       .def("add", &SegmentAggregator::Add, py::arg("segment"), py::arg("height"), py::arg("quality") = 0.0)
       .def(
           "add_many",
           [](SegmentAggregator& a, const py::array_t<int, py::array::c_style | py::array::forcecast>& segment,
-             const py::array_t<double, py::array::c_style | py::array::forcecast>& height) {
+             const py::array_t<double, py::array::c_style | py::array::forcecast>& height,
+             const std::optional<py::array_t<double, py::array::c_style | py::array::forcecast>>& quality) {
             ARCLOOP_THROW_UNLESS(segment.ndim() == 1 && height.ndim() == 1 && segment.size() == height.size(),
                                  "add_many: expected two 1-D arrays of equal length");
+            ARCLOOP_THROW_UNLESS(!quality || (quality->ndim() == 1 && quality->size() == height.size()),
+                                 "add_many: quality must be a 1-D array as long as height");
             int accepted = 0;
-            for (py::ssize_t i = 0; i < segment.size(); ++i) accepted += a.Add(segment.at(i), height.at(i));
+            for (py::ssize_t i = 0; i < segment.size(); ++i)
+              accepted += a.Add(segment.at(i), height.at(i), quality ? quality->at(i) : 0.0);
             return accepted;
           },
-          py::arg("segment"), py::arg("height"), "Adds many observations (quality 0); returns how many were stored.")
-      .def("finish", &SegmentAggregator::Finish)
+          py::arg("segment"), py::arg("height"), py::arg("quality") = py::none(),
+          "Adds many observations (quality in mm, 0 when not given); returns how many were stored.")
+      .def("finish", [](const SegmentAggregator& a) { return a.Finish(); },
+           "One SegmentHeight per segment, in segment order.")
+      .def("summary", &SegmentAggregator::Summary,
+           "The layer's quality median and gate (mm), as finish() applies them.")
       .def("reset", &SegmentAggregator::Reset)
       .def_property_readonly("n_segments", &SegmentAggregator::n_segments);
 

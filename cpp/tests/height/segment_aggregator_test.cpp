@@ -146,24 +146,119 @@ TEST(SegmentAggregator, QualityGateOverflowAndRange) {
   o.max_quality = 1.0;
   SegmentAggregator agg(2, o);
   for (int i = 0; i < 6; ++i) EXPECT_TRUE(agg.Add(0, 3.0 + 0.01 * i, 0.5));
-  EXPECT_TRUE(agg.Add(0, 100.0, 5.0));  // ray missed the torch axis by 5 mm: poor
-  EXPECT_TRUE(agg.Add(0, NAN));
-  for (int i = 0; i < 2; ++i) EXPECT_TRUE(agg.Add(0, 3.0));
-  EXPECT_FALSE(agg.Add(0, 3.0));  // storage full
+  EXPECT_TRUE(agg.Add(0, 100.0, 5.0));  // ray missed the torch axis by 5 mm: stored, poor at Finish
+  EXPECT_TRUE(agg.Add(0, NAN));         // poor at once, not stored
+  EXPECT_TRUE(agg.Add(0, 3.0, NAN));    // poor at once, not stored
+  EXPECT_TRUE(agg.Add(0, 3.0));
+  EXPECT_FALSE(agg.Add(0, 3.0));  // storage full (8 stored: the 5 mm one takes a place)
   EXPECT_FALSE(agg.Add(2, 3.0));
   EXPECT_FALSE(agg.Add(-1, 3.0));
   EXPECT_EQ(agg.overflow(), 1u);
   EXPECT_EQ(agg.out_of_range(), 2u);
-  const auto seg = agg.Finish();
-  EXPECT_EQ(seg[0].poor, 2);
-  EXPECT_EQ(seg[0].count, 8);
+  AggregateSummary summary;
+  const auto seg = agg.Finish(&summary);
+  EXPECT_DOUBLE_EQ(summary.quality_median_mm, 0.5);  // 6 at 0.5, 1 at 0 and 1 at 5 mm
+  EXPECT_DOUBLE_EQ(summary.quality_gate_mm, 1.5);    // max(1.0, 0.5 + 1.0)
+  EXPECT_EQ(summary.observations, 8);
+  EXPECT_EQ(summary.poor, 3);
+  EXPECT_EQ(seg[0].poor, 3);
+  EXPECT_EQ(seg[0].count, 7);
+  EXPECT_EQ(seg[0].rejected, 0);
   EXPECT_EQ(seg[0].total, 11);
-  EXPECT_NEAR(seg[0].height, 3.01875, 1e-9);
+  EXPECT_NEAR(seg[0].height, (6 * 3.0 + 0.15 + 3.0) / 7, 1e-12);
   agg.Reset();
   EXPECT_EQ(agg.Finish()[0].total, 0);
+  const AggregateSummary empty = agg.Summary();
+  EXPECT_TRUE(std::isnan(empty.quality_median_mm));
+  EXPECT_DOUBLE_EQ(empty.quality_gate_mm, 1.0);
+  EXPECT_EQ(empty.observations, 0);
   EXPECT_THROW(SegmentAggregator(0), InvalidArgument);
   o.reject_k = 0;
   EXPECT_THROW(SegmentAggregator(1, o), InvalidArgument);
+}
+
+// A layer like CH's (a hand-eye calibration error): every ray misses the torch axis by 2.5 +- 0.1 mm,
+// over max_quality. Heights per segment 10 + s + small deterministic noise.
+constexpr int kSteadySegments = 10, kSteadyPerSegment = 20;
+
+double SteadyHeight(int s, int i) { return 10.0 + s + 0.02 * ((i * 7) % 11 - 5); }
+double SteadyQuality(int s, int i) { return 2.5 + 0.1 * std::sin(1.3 * i + 0.7 * s); }
+
+TEST(SegmentAggregator, QualityGateFollowsTheLayersSteadyMiss) {
+  SegmentAggregator agg(kSteadySegments);  // default max_quality 2.0, quality_excess 1.0
+  std::vector<double> sum(kSteadySegments, 0.0);
+  for (int s = 0; s < kSteadySegments; ++s)
+    for (int i = 0; i < kSteadyPerSegment; ++i) {
+      ASSERT_GT(SteadyQuality(s, i), 2.0);
+      ASSERT_TRUE(agg.Add(s, SteadyHeight(s, i), SteadyQuality(s, i)));
+      sum[s] += SteadyHeight(s, i);
+    }
+  AggregateSummary summary;
+  const auto seg = agg.Finish(&summary);
+  EXPECT_NEAR(summary.quality_median_mm, 2.5, 0.1);
+  EXPECT_NEAR(summary.quality_gate_mm, summary.quality_median_mm + 1.0, 1e-12);
+  EXPECT_EQ(summary.observations, kSteadySegments * kSteadyPerSegment);
+  EXPECT_EQ(summary.poor, 0);
+  for (int s = 0; s < kSteadySegments; ++s) {
+    ASSERT_FALSE(seg[s].missing) << s;  // with the fixed 2 mm gate every segment was missing
+    EXPECT_EQ(seg[s].count, kSteadyPerSegment);
+    EXPECT_EQ(seg[s].poor, 0);
+    EXPECT_EQ(seg[s].rejected, 0);
+    EXPECT_NEAR(seg[s].height, sum[s] / kSteadyPerSegment, 1e-12);
+  }
+}
+
+TEST(SegmentAggregator, QualityGateDropsAFarMissInASteadyMissLayer) {
+  SegmentAggregatorOptions o;
+  o.reject_k = 1e6;  // no outlier rejection: only the quality gate can drop the wild reading
+  SegmentAggregator agg(kSteadySegments, o);
+  double sum3 = 0.0;
+  for (int s = 0; s < kSteadySegments; ++s)
+    for (int i = 0; i < kSteadyPerSegment; ++i) {
+      agg.Add(s, SteadyHeight(s, i), SteadyQuality(s, i));
+      if (s == 3) sum3 += SteadyHeight(s, i);
+    }
+  agg.Add(3, 60.0, 5.0);  // spatter: 5 mm off the axis, 47 mm too high
+  AggregateSummary summary;
+  const auto seg = agg.Finish(&summary);
+  EXPECT_EQ(summary.poor, 1);
+  EXPECT_LT(summary.quality_gate_mm, 5.0);
+  ASSERT_FALSE(seg[3].missing);
+  EXPECT_EQ(seg[3].poor, 1);
+  EXPECT_EQ(seg[3].count, kSteadyPerSegment);
+  EXPECT_EQ(seg[3].total, kSteadyPerSegment + 1);
+  EXPECT_NEAR(seg[3].height, sum3 / kSteadyPerSegment, 1e-12);
+}
+
+TEST(SegmentAggregator, SmallSteadyMissKeepsTheMaxQualityGate) {
+  // OC/OH-like layer: the rays miss by 0.7 mm; the gate stays at max_quality = 2.0 mm.
+  SegmentAggregator agg(3);
+  for (int s = 0; s < 3; ++s)
+    for (int i = 0; i < 10; ++i) agg.Add(s, 5.0 + 0.01 * i, 0.7 + 0.01 * (i % 3));
+  agg.Add(1, 5.05, 2.5);  // a plausible height, but the ray misses by 2.5 mm > 2.0 mm: poor as before
+  agg.Add(1, 5.05, 2.0);  // exactly at the gate: kept
+  for (int i = 0; i < 6; ++i) agg.Add(2, 5.0, 3.0);  // a stretch of far misses is not rescued
+  AggregateSummary summary;
+  const auto seg = agg.Finish(&summary);
+  EXPECT_NEAR(summary.quality_median_mm, 0.71, 1e-12);
+  EXPECT_DOUBLE_EQ(summary.quality_gate_mm, 2.0);
+  EXPECT_EQ(seg[0].poor, 0);
+  EXPECT_EQ(seg[1].poor, 1);
+  EXPECT_EQ(seg[1].count, 11);
+  EXPECT_EQ(seg[2].poor, 6);
+  EXPECT_EQ(seg[2].count, 10);
+  EXPECT_EQ(summary.poor, 7);
+}
+
+TEST(SegmentAggregator, QualityExcessMustBePositive) {
+  SegmentAggregatorOptions o;
+  for (double excess : {0.0, -1.0, static_cast<double>(NAN)}) {
+    o.quality_excess = excess;
+    EXPECT_THROW(o.Validate(), InvalidArgument) << excess;
+    EXPECT_THROW(SegmentAggregator(1, o), InvalidArgument) << excess;
+  }
+  o.quality_excess = 0.5;
+  EXPECT_NO_THROW(SegmentAggregator(1, o));
 }
 
 }  // namespace

@@ -138,6 +138,35 @@ def test_segment_aggregator_matches_numpy_on_real_tracks():
     assert cal.offset_mm == pytest.approx(np.nanmedian(measured - 80.0), abs=1e-12)
 
 
+def test_segment_aggregator_quality_gate_follows_the_steady_miss():
+    """CH-like layer: every ray misses the torch axis by ~2.5 mm (over max_quality 2 mm); the gate moves to
+    median + quality_excess, so the heights stay, and a 5 mm miss is still poor."""
+    n, per = 4, 12
+    seg = np.repeat(np.arange(n), per)
+    z = 8.0 + seg + 0.01 * np.tile(np.arange(per), n)
+    q = 2.5 + 0.05 * np.cos(np.arange(n * per))
+    agg = core.SegmentAggregator(n)
+    assert agg.add_many(seg, z, q) == n * per
+    agg.add(2, 40.0, 5.0)
+    summary = agg.summary()
+    q50 = np.median(np.append(q, 5.0))  # over every stored observation, the far miss included
+    assert summary.quality_median_mm == pytest.approx(q50, abs=1e-12)
+    assert summary.quality_gate_mm == pytest.approx(q50 + 1.0, abs=1e-12)
+    assert summary.observations == n * per + 1 and summary.poor == 1
+    out = agg.finish()
+    assert [s.poor for s in out] == [0, 0, 1, 0]
+    for s in out:
+        assert not s.missing and s.count == per
+        assert s.height == pytest.approx(z[seg == s.segment].mean(), abs=1e-12)
+    # quality_excess is passed through: a 0.01 mm excess drops what misses by more than median + 0.01 mm
+    tight = core.SegmentAggregator(n, max_quality=1.0, quality_excess=0.01)
+    tight.add_many(seg, z, q)
+    dropped = int((q > np.median(q) + 0.01).sum())
+    assert 0 < dropped < q.size and sum(s.poor for s in tight.finish()) == dropped == tight.summary().poor
+    with pytest.raises(ValueError, match="quality_excess"):
+        core.SegmentAggregator(n, quality_excess=0.0)
+
+
 def test_height_offset_calibration_binding():
     """What Build does with the base layer: median(measured - planned) over the segments with a reading."""
     planned = np.array([4.0, 4.5, 5.0, 5.5, 6.0])
