@@ -20,3 +20,10 @@ sequence:
     # ir_threshold_counts: ...    # rule ir (required there): start the layer below this IR reading (raw counts)
     ir_check_s: 5.0   # rule ir: time between two readings (s)
     ir_max_wait_s: 600.0  # rule ir: longest wait before the build pauses (s)
+# The IR measurement reads the arc start/stop seam high (measured minus true height, on the layer's first
+# and last segment in travel order); arcloop's controller takes it out of the heights it steers on
+# (docs/control.md, seam bias). On your cell: a laser scan of a finished part against its last IR heights.
+seam_bias:
+  arc_start_mm: 0.584
+  arc_stop_mm: 1.757
+  source: "RPI WAAM cell: fitted on the three bent-tube builds by arcloop twin calibrate (config/twin/plant.yaml, measurement start_bias_mm / stop_bias_mm)"

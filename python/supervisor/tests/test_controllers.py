@@ -2,6 +2,7 @@
 form, the lab controller's requests against the study's law, and one short in-process experiment."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 import yaml
 
 from arcloop.control import make_controller
-from arcloop.control.arcloop_law import ArcloopController, ArcloopGains
+from arcloop.control.arcloop_law import ArcloopController, ArcloopGains, debias
 from arcloop.control.base import LayerData
 from arcloop.control.ilc import ilc_update, smooth_circular
 from arcloop.control.rls import Rls, batch_least_squares
@@ -83,6 +84,58 @@ def test_arcloop_learns_a_segment_deficit_and_asks_the_optimiser_for_more_there(
     np.testing.assert_allclose(req.targets.dh_target_mm, 1.6 * np.exp(-smooth_circular(c_true)), rtol=1e-12)
     np.testing.assert_allclose(req.goal_mm, 1.6)
     assert req.targets.dh_target_mm[3] > 1.6 * 1.1 and req.beta == 0.03
+
+
+def test_debias_takes_the_seam_bias_off_the_first_and_last_segment_in_travel_order():
+    n = 5
+    fwd = LayerData(3, 1, False, np.full(n, 7.0), np.arange(n, dtype=float), np.full(n, 0.5))
+    out = debias(fwd, 0.6, 1.8)
+    np.testing.assert_allclose(out.height_mm, [0 - 0.6, 1, 2, 3, 4 - 1.8])
+    np.testing.assert_allclose(out.error_mm, [0.5 - 0.6, 0.5, 0.5, 0.5, 0.5 - 1.8])
+    rev = debias(dataclasses.replace(fwd, direction=-1), 0.6, 1.8)     # segment n-1 welded first
+    np.testing.assert_allclose(rev.height_mm, [0 - 1.8, 1, 2, 3, 4 - 0.6])
+    assert debias(fwd, 0.0, 0.0) is fwd
+
+
+def test_arcloop_with_the_seam_bias_does_not_steer_the_seam_to_minus_the_bias():
+    """A seam read high by the known bias is at its height: no correction there; without the bias
+    the unity feedback would take the whole bias off the next increment."""
+    n, a, b = 8, -0.37, 1.215
+    dh = np.full(n, 1.6)
+    err = np.zeros(n)
+    err[0], err[-1] = 0.6, 1.8          # layer 5 ran forwards: segment 0 is its arc start
+    hist = [LayerData(5, 1, False, np.full(n, 7.0), 10.0 + err, err)]
+    gains = dict(rls=False, ilc=False)
+    with_bias = ArcloopController(a, b, 0.11, ArcloopGains(seam_bias_start_mm=0.6, seam_bias_stop_mm=1.8, **gains))
+    without = ArcloopController(a, b, 0.11, ArcloopGains(**gains))
+    pl = {"dh_nom": dh, "direction": -1}
+    np.testing.assert_allclose(with_bias.request(6, pl, hist).targets.dh_target_mm, dh, atol=1e-12)
+    np.testing.assert_allclose(without.request(6, pl, hist).targets.dh_target_mm[[0, -1]], [1.0, 0.08], atol=1e-12)
+
+
+def test_the_process_yaml_seam_bias_reaches_the_arcloop_controller():
+    from arcloop.config.process import load_process
+    from arcloop.control import controller_params
+    from arcloop.util.paths import CONFIG_DIR
+
+    proc = load_process(CONFIG_DIR / "process" / "er4043_160ipm_cold.yaml")
+    st = LoopSettings.resolve(proc, {"controller": "arcloop"})
+    assert (st.seam_bias_start_mm, st.seam_bias_stop_mm) == (0.584, 1.757)
+    assert controller_params(st) == {"seam_bias_start_mm": 0.584, "seam_bias_stop_mm": 1.757}
+    assert controller_params(LoopSettings.resolve(proc, {"controller": "lab"})) == {}   # the study's law as it was
+
+
+def test_a_seam_bias_past_10_mm_is_refused_naming_the_file_and_key(tmp_path):
+    from arcloop.config.process import load_process
+    from arcloop.config.schema import ConfigError
+    from arcloop.util.paths import CONFIG_DIR
+
+    data = yaml.safe_load((CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml").read_text())
+    data["seam_bias"]["arc_stop_mm"] = 17.5
+    bad = tmp_path / "proc.yaml"
+    bad.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=r"proc\.yaml.*arc_stop_mm"):
+        load_process(bad)
 
 
 def test_arcloop_rls_recovers_a_wrong_model_from_exact_data():

@@ -74,6 +74,23 @@ class SequenceConfig:
 
 
 @dataclass
+class SeamBiasConfig:
+    """What the IR measurement gets wrong on the arc start/stop seam: measured minus true height."""
+
+    arc_start_mm: float = field(0.0, doc="Bias of the height read on the layer's first segment in travel order (the "
+                                         "arc start): measured minus true (mm).")
+    arc_stop_mm: float = field(0.0, doc="Bias of the height read on the layer's last segment in travel order (the arc "
+                                        "stop, the crater): measured minus true (mm).")
+    source: str = field("", doc="Where the figures come from (a scan of a finished part against its IR heights, a fit).")
+
+    def validate(self) -> None:
+        for key in ("arc_start_mm", "arc_stop_mm"):
+            v = getattr(self, key)
+            if not (isinstance(v, (int, float)) and abs(v) <= 10.0):
+                raise ConfigError(f"{key}: expected a bias within +-10 mm, got {v!r}")
+
+
+@dataclass
 class ProcessConfig:
     name: str = field(doc="Name of the process model (e.g. er4043_160ipm_hot).")
     a: float = field(doc="Exponent a of dh = exp(b) v^a (dimensionless, must be negative).", max=-1e-9)
@@ -93,6 +110,9 @@ class ProcessConfig:
     outliers: list[int] = field(default_factory=list, doc="0-based data rows the fit rejected.")
     sequence: SequenceConfig = field(default_factory=SequenceConfig,
                                      doc="Approach / retract moves and the pause between layers.")
+    seam_bias: SeamBiasConfig = field(default_factory=SeamBiasConfig,
+                                      doc="The IR measurement's bias on the arc start/stop seam; arcloop's controller "
+                                          "takes it out of the measured heights (docs/control.md).")
 
     def validate(self) -> None:
         if self.v_max_mm_s <= self.v_min_mm_s:

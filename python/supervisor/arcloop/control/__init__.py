@@ -8,6 +8,6 @@ certified by the sequencer; neither touches the job writer or its validation.
 """
 from __future__ import annotations
 
-from arcloop.control.base import CONTROLLERS, LayerController, LayerData, Request, make_controller
+from arcloop.control.base import CONTROLLERS, LayerController, LayerData, Request, controller_params, make_controller
 
-__all__ = ["CONTROLLERS", "LayerController", "LayerData", "Request", "make_controller"]
+__all__ = ["CONTROLLERS", "LayerController", "LayerData", "Request", "controller_params", "make_controller"]

@@ -9,12 +9,16 @@ Per layer i (docs/control.md):
     request      = T[k] exp(-c[d_i, k]) with the model (a, b)        (the optimiser's f(v) = exp(b) v^a)
 
 so the daemon's optimizer solves exp(b + c[d,k]) v^a = T[k]: the prediction corrected per segment
-without a per-segment model in the solver. The measured increment of layer j is
+without a per-segment model in the solver. Every measured height first loses the measurement's known
+seam bias (the process YAML's ``seam_bias``: the arc start and the arc stop read high), on the
+layer's first and last segment in travel order (:func:`debias`): left in, unity feedback would
+steer the seam's true height to minus the bias. The measured increment of layer j is
 ``h[j] - h[j-1]`` (both measured); the base layer (another feed) and the increments of a layer
 whose predecessor was not measured teach nothing.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -42,6 +46,21 @@ class ArcloopGains:
     #: speed freedom (the optimiser has one global weight)
     beta: float | None = 0.03
     dh_band: float = 3.0           #: increments outside [dh_nom / band, dh_nom * band] teach nothing
+    seam_bias_start_mm: float = 0.0   #: measured minus true height on the arc start segment (mm)
+    seam_bias_stop_mm: float = 0.0    #: the same on the arc stop segment (mm)
+
+
+def debias(layer: LayerData, start_mm: float, stop_mm: float) -> LayerData:
+    """``layer`` with the seam's measurement bias taken out of its heights and errors: ``start_mm`` on
+    its first segment in travel order, ``stop_mm`` on its last (direction +1: segment 0 first)."""
+    if start_mm == 0.0 and stop_mm == 0.0:
+        return layer
+    n = layer.height_mm.size
+    first, last = (0, n - 1) if layer.direction >= 0 else (n - 1, 0)
+    bias = np.zeros(n)
+    bias[first] += start_mm
+    bias[last] += stop_mm
+    return dataclasses.replace(layer, height_mm=layer.height_mm - bias, error_mm=layer.error_mm - bias)
 
 
 def measured_increments(history: Sequence[LayerData]) -> list[tuple[LayerData, np.ndarray]]:
@@ -104,6 +123,7 @@ class ArcloopController:
 
     def request(self, i: int, pl: dict, history: Sequence[LayerData]) -> Request:
         dh_nom = np.asarray(pl["dh_nom"], float)
+        history = [debias(h, self.g.seam_bias_start_mm, self.g.seam_bias_stop_mm) for h in history]
         prev = history[-1] if history and history[-1].layer == i - 1 else None
         if prev is None:
             return Request(LayerTargets(dh_nom.copy(), np.zeros_like(dh_nom), 0), self.a0, self.b0, self.beta,

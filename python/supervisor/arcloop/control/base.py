@@ -58,6 +58,14 @@ def make_controller(name: str, a: float, b: float, beta: float, /, **params: Any
     raise ValueError(f"controller: expected one of {CONTROLLERS}, got {name!r}")
 
 
+def controller_params(settings: Any) -> dict[str, Any]:
+    """The named controller's parameters that come from the loop's settings (``LoopSettings``)."""
+    if settings.controller == "arcloop":
+        return {"seam_bias_start_mm": float(settings.seam_bias_start_mm),
+                "seam_bias_stop_mm": float(settings.seam_bias_stop_mm)}
+    return {}
+
+
 def history_from_store(store: Any, plan_layer: Callable[[int], dict], upto: int) -> list[LayerData]:
     """Layers 0..upto-1 that have measured heights, from the build store and the plan."""
     out: list[LayerData] = []

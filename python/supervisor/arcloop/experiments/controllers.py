@@ -24,7 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from arcloop.config.process import load_process
 from arcloop.experiments.inprocess import InProcessCell, InProcessJob, TubeLayers
+from arcloop.loop.build import MODELS as PROCESS_FILES
 from arcloop.loop.job_watch import JobVerdict
 from arcloop.experiments.paper_cases import planned_tube
 from arcloop.loop.sequencer import Sequencer
@@ -123,13 +125,16 @@ def run_inprocess_case(controller: str, part: str, model: str, seed: int = 0, la
     n = plan.n_segments
     cell = WaitingCell(Plant(params, n, plan.segment_length_mm, seed=seed), plan, interlayer_s)
     source = TubeLayers(plan, v_nom, plan.layers)
+    seam = load_process(PROCESS_FILES[model]).seam_bias   # the real loop's (arcloop build --model)
     loop = LoopSettings(mode="closed", controller=controller, a=law.a, b=law.b, beta=beta, missing_fraction_max=1.0,
-                        pause_on_standoff=False, **({} if wait_s is None else {"interpass_wait_s": wait_s}))
+                        pause_on_standoff=False, seam_bias_start_mm=seam.arc_start_mm,
+                        seam_bias_stop_mm=seam.arc_stop_mm,
+                        **({} if wait_s is None else {"interpass_wait_s": wait_s}))
     control = None
     if gains:
-        from arcloop.control import make_controller
+        from arcloop.control import controller_params, make_controller
 
-        control = make_controller(controller, law.a, law.b, beta, **{k: v for k, v in gains.items()})
+        control = make_controller(controller, law.a, law.b, beta, **{**controller_params(loop), **gains})
     L = plan.layers
     with BuildStore.in_memory({"mode": "closed", "controller": controller}) as store:
         store.save_plan(np.array([plan.desired(i + 1) for i in range(L)]), np.tile(plan.dh_nom, (L, 1)),

@@ -131,7 +131,7 @@ class Sequencer:
                  dry_run: bool = False, reweld_aborted: bool = False,
                  before_weld: Callable[[int, Callable[[int, Any, str], JobVerdict]], None] | None = None,
                  control: Any = None) -> None:
-        from arcloop.control import make_controller
+        from arcloop.control import controller_params, make_controller
 
         self.store = store
         self.plan = plan
@@ -147,7 +147,8 @@ class Sequencer:
         self.reweld_aborted = reweld_aborted
         self.before_weld = before_weld
         #: the layer-to-layer controller (arcloop.control): the settings' unless given
-        self.control = control or make_controller(settings.controller, settings.a, settings.b, settings.beta)
+        self.control = control or make_controller(settings.controller, settings.a, settings.b, settings.beta,
+                                                  **controller_params(settings))
         #: heights messages refused at the boundary (arcloop.loop.heights_check); each paused its layer
         self.bad_messages = 0
         self._stop_requested = False

@@ -31,6 +31,9 @@ class LoopSettings:
                                            "(the learning controller, docs/control.md).", choices=("lab", "arcloop"))
     interpass_wait_s: float = field(60.0, doc="controller arcloop: wait on the controller before every layer but the "
                                               "first, so the part cools (s; docs/control.md). lab: not used.", min=0.0)
+    seam_bias_start_mm: float = field(0.0, doc="controller arcloop: the measurement's bias on the arc start segment, "
+                                               "taken out of the measured heights (mm; the process YAML's seam_bias).")
+    seam_bias_stop_mm: float = field(0.0, doc="controller arcloop: the same on the arc stop segment (mm).")
     v_min_mm_s: float = field(3.0, doc="Slowest torch speed the optimiser may command (mm/s).", min=0.1)
     v_max_mm_s: float = field(17.0, doc="Fastest torch speed the optimiser may command (mm/s).", min=0.1)
     beta: float = field(DEFAULT_BETA, doc="Smoothness weight of the speed profile (1/dv_max^2, (mm/s)^-2).", min=0.0)
@@ -42,7 +45,7 @@ class LoopSettings:
                                               "real open-loop run did).")
 
     def validate(self) -> None:
-        for name in ("a", "b", "interpass_wait_s", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max",
+        for name in ("a", "b", "interpass_wait_s", "seam_bias_start_mm", "seam_bias_stop_mm", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max",
                      "job_timeout_s",
                      "heights_timeout_s"):
             if not math.isfinite(getattr(self, name)):
@@ -55,7 +58,9 @@ class LoopSettings:
                 source: str = "<loop settings>") -> "LoopSettings":
         """Defaults, then the process YAML's model, bounds and beta, then ``overrides`` (None = not given)."""
         data: dict[str, Any] = {"a": process.a, "b": process.b, "v_min_mm_s": process.v_min_mm_s,
-                                "v_max_mm_s": process.v_max_mm_s}
+                                "v_max_mm_s": process.v_max_mm_s,
+                                "seam_bias_start_mm": process.seam_bias.arc_start_mm,
+                                "seam_bias_stop_mm": process.seam_bias.arc_stop_mm}
         if process.beta is not None:
             data["beta"] = process.beta
         data.update({k: v for k, v in (overrides or {}).items() if v is not None})
