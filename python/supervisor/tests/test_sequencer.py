@@ -158,6 +158,27 @@ def test_missing_heights_beyond_the_limit_pause_after_recording_the_layer(tmp_pa
     assert np.isnan(store.heights(0)["height_mm"][1])
 
 
+def test_rays_that_miss_the_torch_axis_by_over_the_limit_pause_and_stop_the_robot(tmp_path):
+    store, ctl = _store(tmp_path), Controller()
+
+    class MissingDaemon(Daemon):
+        def heights(self, i, timeout_s):
+            return {**super().heights(i, timeout_s), "quality_median_mm": 2.4 if i == 0 else 6.3}
+
+    with pytest.raises(Paused, match=r"layer 1: the camera's rays miss the torch axis by 6.3 mm \(median; limit 5 mm"):
+        Sequencer(store, Plan(), ctl, MissingDaemon(), SETTINGS, lambda i, pl, v: Written(i)).run()
+    assert store.layer(0).state == "complete" and store.layer(2).state == "planned"   # 2.4 mm: a layer as any
+    assert ctl.stops and store.events("ray_miss")[0]["layer"] == 1
+
+
+def test_a_heights_message_with_a_non_numeric_quality_median_is_refused():
+    from arcloop.loop.heights_check import check_heights
+
+    msg = {"layer": 3, "job": "P_L003", "height_mm": [1.0] * N, "quality_median_mm": "2.0"}
+    assert "'quality_median_mm' must be a finite number" in check_heights(msg, 3, "P_L003", N)
+    assert check_heights({**msg, "quality_median_mm": 2.0, "quality_gate_mm": None}, 3, "P_L003", N) is None
+
+
 # ---- safe execution (issue 12) -------------------------------------------------------------------
 
 def test_a_job_that_did_not_reach_its_end_is_aborted_not_welded_and_the_robot_is_stopped(tmp_path):

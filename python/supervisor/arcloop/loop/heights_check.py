@@ -54,4 +54,7 @@ def check_heights(msg: Any, layer: int, job: str | None, segments: int) -> str |
             return f"'spread_mm' must be a list of {segments} values"
         if not all(_number_or_null(x) for x in spread):
             return "'spread_mm' must hold finite numbers or nulls"
+    for key in ("quality_median_mm", "quality_gate_mm"):
+        if key in msg and not _number_or_null(msg[key]):
+            return f"'{key}' must be a finite number (mm) or null, got {msg[key]!r}"
     return None

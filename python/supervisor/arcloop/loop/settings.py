@@ -39,6 +39,9 @@ class LoopSettings:
     beta: float = field(DEFAULT_BETA, doc="Smoothness weight of the speed profile (1/dv_max^2, (mm/s)^-2).", min=0.0)
     missing_fraction_max: float = field(0.25, doc="Pause when more of a layer's segments than this have no height.",
                                         min=0.0, max=1.0)
+    ray_miss_max_mm: float = field(5.0, doc="Pause when a layer's camera rays miss the torch axis by more than this, "
+                                            "median (mm; the daemon's quality_median_mm): the camera's calibration "
+                                            "is off, docs/flame.md).", min=0.1)
     job_timeout_s: float = field(600.0, doc="Wall time allowed for one layer's job (s).", min=0.1)
     heights_timeout_s: float = field(30.0, doc="Wall time to wait for a layer's heights after its job (s).", min=0.0)
     pause_on_standoff: bool = field(True, doc="Pause past the stand-off limit (False: record it and go on, as the "
@@ -46,7 +49,7 @@ class LoopSettings:
 
     def validate(self) -> None:
         for name in ("a", "b", "interpass_wait_s", "seam_bias_start_mm", "seam_bias_stop_mm", "v_min_mm_s", "v_max_mm_s", "beta", "missing_fraction_max",
-                     "job_timeout_s",
+                     "ray_miss_max_mm", "job_timeout_s",
                      "heights_timeout_s"):
             if not math.isfinite(getattr(self, name)):
                 raise ConfigError(f"{name}: must be a finite number, got {getattr(self, name)}")
