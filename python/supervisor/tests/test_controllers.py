@@ -83,7 +83,7 @@ def test_arcloop_learns_a_segment_deficit_and_asks_the_optimiser_for_more_there(
     req = ctl.request(6, {"dh_nom": np.full(n, 1.6), "direction": -1}, hist)
     np.testing.assert_allclose(req.targets.dh_target_mm, 1.6 * np.exp(-smooth_circular(c_true)), rtol=1e-12)
     np.testing.assert_allclose(req.goal_mm, 1.6)
-    assert req.targets.dh_target_mm[3] > 1.6 * 1.1 and req.beta == 0.03
+    assert req.targets.dh_target_mm[3] > 1.6 * 1.1 and req.beta == 0.01
 
 
 def test_debias_takes_the_seam_bias_off_the_first_and_last_segment_in_travel_order():
@@ -105,7 +105,7 @@ def test_arcloop_with_the_seam_bias_does_not_steer_the_seam_to_minus_the_bias():
     err = np.zeros(n)
     err[0], err[-1] = 0.6, 1.8          # layer 5 ran forwards: segment 0 is its arc start
     hist = [LayerData(5, 1, False, np.full(n, 7.0), 10.0 + err, err)]
-    gains = dict(rls=False, ilc=False)
+    gains = dict(rls=False, ilc=False, error_gain=1.0)
     with_bias = ArcloopController(a, b, 0.11, ArcloopGains(seam_bias_start_mm=0.6, seam_bias_stop_mm=1.8, **gains))
     without = ArcloopController(a, b, 0.11, ArcloopGains(**gains))
     pl = {"dh_nom": dh, "direction": -1}

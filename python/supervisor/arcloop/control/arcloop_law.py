@@ -32,9 +32,11 @@ from arcloop.loop.control_law import LayerTargets
 
 @dataclass(frozen=True)
 class ArcloopGains:
-    error_gain: float = 1.0        #: K: share of the last layer's measured error corrected in one layer
+    #: K: share of the last layer's measured error corrected in one layer; above 1 because the next layer's
+    #: pool spreads a local error into its neighbours (reflow), so a unity correction comes back short
+    error_gain: float = 1.1
     ilc: bool = True               #: learn the per-segment, per-direction correction c
-    ilc_gain: float = 0.15         #: its learning gain per layer (0..1)
+    ilc_gain: float = 0.05         #: its learning gain per layer (0..1): slow, it averages ~20 layers' noise
     rls: bool = True               #: learn the global model (a, b) online
     rls_forgetting: float = 0.9    #: forgetting factor per layer
     rls_sigma_a: float = 0.05      #: prior std of the exponent a around the process model's
@@ -44,7 +46,7 @@ class ArcloopGains:
     sharp_seam: bool = False       #: the path's first and last segments (the arc start/stop seam) unsmoothed
     #: smoothness weight ((mm/s)^-2; None: the loop settings', 0.11 the lab's): lower gives the seam local
     #: speed freedom (the optimiser has one global weight)
-    beta: float | None = 0.03
+    beta: float | None = 0.01
     dh_band: float = 3.0           #: increments outside [dh_nom / band, dh_nom * band] teach nothing
     seam_bias_start_mm: float = 0.0   #: measured minus true height on the arc start segment (mm)
     seam_bias_stop_mm: float = 0.0    #: the same on the arc stop segment (mm)
