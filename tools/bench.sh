@@ -7,6 +7,8 @@ echo "== Zenoh bus round trip (bench/bus_roundtrip_bench.py)"
 $PY bench/bus_roundtrip_bench.py
 echo "== The daemon's query round trip over mutual TLS + access control vs plain TCP (bench/zenoh_tls_bench.py)"
 ARCLOOPD=${ARCLOOPD:-build/arcloopd} $PY bench/zenoh_tls_bench.py
+echo "== CPU per IR frame over one hop, Zenoh mutual TLS / plain TCP (shared memory on and off) vs a raw loopback socket (bench/frame_transport_bench.py)"
+$PY bench/frame_transport_bench.py
 echo "== Flame tracking per frame, C++ vs the lab's NumPy+OpenCV-Python method (bench/flame_tracker_bench.py)"
 $PY bench/flame_tracker_bench.py --build build
 echo "== Camera frame message, core codec vs struct+numpy (bench/frame_message_bench.py)"
