@@ -78,16 +78,10 @@ class SeamBiasConfig:
     """What the IR measurement gets wrong on the arc start/stop seam: measured minus true height."""
 
     arc_start_mm: float = field(0.0, doc="Bias of the height read on the layer's first segment in travel order (the "
-                                         "arc start): measured minus true (mm).")
+                                         "arc start): measured minus true (mm).", min=-10.0, max=10.0)
     arc_stop_mm: float = field(0.0, doc="Bias of the height read on the layer's last segment in travel order (the arc "
-                                        "stop, the crater): measured minus true (mm).")
+                                        "stop, the crater): measured minus true (mm).", min=-10.0, max=10.0)
     source: str = field("", doc="Where the figures come from (a scan of a finished part against its IR heights, a fit).")
-
-    def validate(self) -> None:
-        for key in ("arc_start_mm", "arc_stop_mm"):
-            v = getattr(self, key)
-            if not (isinstance(v, (int, float)) and abs(v) <= 10.0):
-                raise ConfigError(f"{key}: expected a bias within +-10 mm, got {v!r}")
 
 
 @dataclass
