@@ -115,8 +115,8 @@ def test_closed_loop_sends_corrected_targets_and_completes(tmp_path):
     seq = Sequencer(store, Plan(), ctl, d, SETTINGS, lambda i, pl, v: Written(i))
     assert seq.run() == "complete"
     assert ctl.started == ["P_L000", "P_L001", "P_L002"]
-    # layer 1's target = nominal 1.6 minus the measured error +0.1 of layer 0
-    np.testing.assert_allclose(d.requests[0]["dh_target"], np.full(N, 1.5))
+    # layer 1's target = nominal 1.6 minus K = 1.1 (arcloop's gain) times the measured error +0.1 of layer 0
+    np.testing.assert_allclose(d.requests[0]["dh_target"], np.full(N, 1.6 - 1.1 * 0.1))
     np.testing.assert_allclose(store.layer(1).v_cmd, np.full(N, 8.0))
 
 

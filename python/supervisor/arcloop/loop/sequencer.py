@@ -286,6 +286,16 @@ class Sequencer:
             e = h - np.asarray(pl["h_d"], float)
             self.store.complete_layer(i, h, e, count, spread)
             missing = int(np.sum(~np.isfinite(h)))
+            miss = None if msg is None else msg.get("quality_median_mm")
+            if not self.dry_run and not resumed_welded and miss is not None and miss > self.s.ray_miss_max_mm:
+                # Checked first: it names the cause of the missing heights it makes. The quality gate follows
+                # the chain's steady miss (docs/flame.md); one this large is a camera whose calibration
+                # (hand-eye, intrinsics, clock) is off, and its heights are not to be trusted.
+                why = (f"layer {i}: the camera's rays miss the torch axis by {miss:.1f} mm (median; limit "
+                       f"{self.s.ray_miss_max_mm:g} mm): the camera calibration or its mount is off; check it "
+                       f"(arcloop cell check), then resume")
+                self.store.event("ray_miss", why, layer=i, data={"quality_median_mm": miss})
+                raise Paused(why)
             if self.dry_run:
                 pass   # nothing was welded: nothing to measure, nothing to guard
             elif resumed_welded and missing:
@@ -295,15 +305,6 @@ class Sequencer:
             elif missing > self.s.missing_fraction_max * n:
                 why = (f"layer {i}: {missing} of {n} segments have no height (limit "
                        f"{self.s.missing_fraction_max:.0%}): check the camera and the daemon, then resume")
-                raise Paused(why)
-            miss = None if msg is None else msg.get("quality_median_mm")
-            if not self.dry_run and miss is not None and miss > self.s.ray_miss_max_mm:
-                # The gate follows the chain's steady miss (docs/flame.md); one this large is a camera whose
-                # calibration (hand-eye, intrinsics) is off, and its heights are not to be trusted.
-                why = (f"layer {i}: the camera's rays miss the torch axis by {miss:.1f} mm (median; limit "
-                       f"{self.s.ray_miss_max_mm:g} mm): the camera calibration or its mount is off; check it "
-                       f"(arcloop cell check), then resume")
-                self.store.event("ray_miss", why, layer=i, data={"quality_median_mm": miss})
                 raise Paused(why)
             return LayerOutcome(i, _rmse(e), missing, time.monotonic() - t0)
         return LayerOutcome(i, _rmse(self.store.heights(i)["error_mm"]), 0, 0.0)
