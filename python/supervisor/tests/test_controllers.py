@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -194,6 +195,19 @@ def test_wrong_model_process_is_derived_at_run_time(tmp_path):
     out = derived_process("cold", tmp_path)
     base, wrong = yaml.safe_load(MODELS["cold"].read_text()), yaml.safe_load(out.read_text())
     assert wrong["a"] == pytest.approx(1.3 * base["a"]) and wrong["b"] == pytest.approx(1.3 * base["b"])
+
+
+def test_the_minus_30_percent_model_case_builds_with_a_process_derived_at_0_7(tmp_path):
+    from arcloop.commands.experiment_controllers import _build_cmd
+    from arcloop.experiments.controllers import ControllerCase
+    from arcloop.loop.build import MODELS
+
+    cmd = _build_cmd(ControllerCase("arcloop", "bent_tube_45", "cold", "modelm30"), tmp_path / "arcloop" / "c", 0,
+                     100.0, 0.25)
+    proc = Path(cmd[cmd.index("--model") + 1])
+    base, wrong = yaml.safe_load(MODELS["cold"].read_text()), yaml.safe_load(proc.read_text())
+    assert proc.name == "process_cold_wrong-30.yaml"
+    assert wrong["a"] == pytest.approx(0.7 * base["a"]) and wrong["b"] == pytest.approx(0.7 * base["b"])
 
 
 def test_short_in_process_experiment_writes_the_summary(tmp_path, capsys):

@@ -60,12 +60,13 @@ def _median_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _build_cmd(case: Any, out: Path, seed: int, time_scale: float, missing: float) -> list[str] | str:
-    from arcloop.experiments.controllers import derived_process, part_file, twin_options_for
+    from arcloop.experiments.controllers import MODEL_SHARE, derived_process, part_file, twin_options_for
 
     twin, why = twin_options_for(case.variant, time_scale, seed)
     if twin is None:
         return str(why)
-    model = str(derived_process(case.model, out.parent / "_process")) if case.variant == "model30" else case.model
+    model = (str(derived_process(case.model, out.parent / "_process", MODEL_SHARE[case.variant]))
+             if case.variant in MODEL_SHARE else case.model)
     cmd = [sys.executable, "-m", "arcloop", "build", str(part_file(case.part)), "--cell", "twin", "--controller",
            case.controller, "--model", model, "--out", str(out), "--time-scale", f"{time_scale:g}", "--seed",
            str(seed), "--no-live", "--json", "--missing-fraction-max", f"{missing:g}"]

@@ -7,8 +7,8 @@ case, :mod:`arcloop.commands.experiment_controllers`; :func:`read_case` takes th
 build's report.json, the true ones from the twin) or in process
 (:func:`run_inprocess_case`: the real Sequencer against the plant, :mod:`arcloop.experiments.inprocess`).
 
-Robustness variants (``variant``): ``model30`` the process model's exponent and intercept both
-30 % off (a*1.3, b*1.3: a process YAML derived at run time), ``drop30`` 30 % of the camera
+Robustness variants (``variant``): ``model30`` / ``modelm30`` the process model's exponent and
+intercept both 30 % off (a*1.3, b*1.3 / a*0.7, b*0.7: a process YAML derived at run time), ``drop30`` 30 % of the camera
 frames dropped, ``offset1s`` the camera's clock 1 s off. The last two go through the twin's options
 ``frame_drop_fraction`` / ``camera_time_offset_s`` (issue 15): on a twin without them the variant is
 reported as not run.
@@ -40,7 +40,9 @@ log = logging.getLogger("arcloop.experiments")
 CONTROLLER_NAMES = ("lab", "arcloop")
 PARTS = ("bent_tube_45", "bent_tube_45_lab_seam", "bent_tube_90")
 MODELS = ("cold", "hot")
-VARIANTS = ("model30", "drop30", "offset1s")
+VARIANTS = ("model30", "modelm30", "drop30", "offset1s")
+#: the share a wrong-model variant puts on the process model's a and b
+MODEL_SHARE = {"model30": 0.3, "modelm30": -0.3}
 #: the goal of issue 16 (true geometry): final, max over layers (mm); final at most this share of the lab's
 GOAL_FINAL_MM, GOAL_MAX_MM, GOAL_SHARE_OF_LAB = 0.3, 0.8, 0.5
 
@@ -117,10 +119,11 @@ def run_inprocess_case(controller: str, part: str, model: str, seed: int = 0, la
     params = params or default_plant_params()
     plan = planned_tube(layers, part_file(part))
     law = COLD if model == "cold" else HOT
-    if variant == "model30":
-        law = _wrong(law, 0.3)
+    if variant in MODEL_SHARE:
+        law = _wrong(law, MODEL_SHARE[variant])
     elif variant not in (None,):
-        raise ValueError(f"variant {variant!r}: in process only model30 (frames and clocks are the real loop's)")
+        raise ValueError(f"variant {variant!r}: in process only {', '.join(MODEL_SHARE)} (frames and clocks are the "
+                         f"real loop's)")
     v_nom = np.clip(law.speed(plan.dh_nom), 3.0, 17.0)
     n = plan.n_segments
     cell = WaitingCell(Plant(params, n, plan.segment_length_mm, seed=seed), plan, interlayer_s)
@@ -253,7 +256,8 @@ def plot_cases(cases: list[ControllerCase], path: Path) -> None:
             style = "--" if c.controller == "lab" else "-"
             color = {"cold": "tab:blue", "hot": "tab:red"}[c.model]
             if c.variant:
-                color = {"model30": "tab:green", "drop30": "tab:purple", "offset1s": "tab:brown"}[c.variant]
+                color = {"model30": "tab:green", "modelm30": "tab:olive", "drop30": "tab:purple",
+                         "offset1s": "tab:brown"}[c.variant]
             y = np.asarray(c.true_rmse_mm, float)
             label = f"{c.controller} {c.key.split(':', 1)[1]}"
             ax.plot(np.arange(1, y.size + 1), y, style, color=color, lw=1, label=label)
