@@ -16,6 +16,9 @@ from typing import Any, Callable
 
 log = logging.getLogger("arcloop.live.replay")
 
+#: messages buffered per client by the replay's server (foxglove-sdk's message_backlog_size)
+REPLAY_BACKLOG = 4096
+
 
 class ReplayError(RuntimeError):
     """A recording that cannot be replayed (one line: the file and what is wrong)."""
@@ -43,13 +46,21 @@ def find_recording(path: str | Path) -> Path:
 
 
 class _FirstSubscribe:
-    """A foxglove ServerListener that sets an event when any client subscribes."""
+    """A foxglove ServerListener that sets an event when any client subscribes, and counts the topics."""
 
     def __init__(self) -> None:
         self.subscribed = threading.Event()
+        self._topics: set[str] = set()
+        self._lock = threading.Lock()
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
+        with self._lock:
+            self._topics.add(str(getattr(channel, "topic", channel)))
         self.subscribed.set()
+
+    def topics(self) -> int:
+        with self._lock:
+            return len(self._topics)
 
 
 class Replay:
@@ -59,8 +70,11 @@ class Replay:
         self.recording = recording
         self.listener = _FirstSubscribe()
         self._ctx = foxglove.Context()   # kept: a collected context closes its channels
+        # A replay sends faster than it was recorded (--speed 0: as fast as it can): the server's per-client
+        # backlog (the SDK drops the oldest past it) is sized for bursts of a build's messages (about one
+        # IR image in 30 of them: ~20 MB at most), so a client that reads steadily misses none.
         self.server = foxglove.start_server(name=name, host=host, port=port, context=self._ctx,
-                                            server_listener=self.listener)
+                                            server_listener=self.listener, message_backlog_size=REPLAY_BACKLOG)
         self.url = f"ws://{host}:{self.server.port}"
         self._channels: dict[int, Any] = {}
         self._stop = threading.Event()
@@ -102,7 +116,13 @@ class Replay:
                 while not self.listener.subscribed.wait(0.2):
                     if self._stop.is_set():
                         return ReplayResult(0, len(self._channels), 0.0)
-                time.sleep(0.2)   # the client's other subscriptions arrive right after the first
+                # The client's other subscriptions arrive right after the first: a message logged before its
+                # channel is subscribed is lost to that client. Wait for all of them, or 2 s (a client may
+                # subscribe to only some, as a Foxglove layout does).
+                t_end = time.monotonic() + 2.0
+                while self.listener.topics() < len(self._channels) and time.monotonic() < t_end:
+                    if self._stop.wait(0.02):
+                        return ReplayResult(0, len(self._channels), 0.0)
             n, t_wall0 = 0, time.monotonic()
             while True:
                 t_rec0 = None
