@@ -563,8 +563,9 @@ void GenicamSource::Impl::OnBuffer(ArvBuffer* buffer, double arrival_s) {
   clock_offset_s.store(clock.offset_s(), std::memory_order_relaxed);
   // A header over Aravis's buffer (no allocation); Push copies the pixels into a queue slot.
   const cv::Mat view(h, w, cv_type, const_cast<void*>(data), step);
-  queue.Push(view, t, index++);
+  // Counted before it is pushed: a consumer that has the frame sees it counted (frames() >= frames taken).
   frames.fetch_add(1, std::memory_order_relaxed);
+  queue.Push(view, t, index++);
 }
 
 void GenicamSource::Impl::BeginGap(double now, const char* reason) {
