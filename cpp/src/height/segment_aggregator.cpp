@@ -88,7 +88,7 @@ std::vector<SegmentHeight> SegmentAggregator::Finish(AggregateSummary* summary) 
   if (summary != nullptr) *summary = layer;
   const double gate = layer.quality_gate_mm;
   std::vector<SegmentHeight> out(n_segments_);
-  std::vector<double> accepted, values, deviations;
+  std::vector<double> accepted, deviations;
   for (int s = 0; s < n_segments_; ++s) {
     SegmentHeight& r = out[s];
     r.segment = s;
@@ -107,9 +107,9 @@ std::vector<SegmentHeight> SegmentAggregator::Finish(AggregateSummary* summary) 
     }
     const int n = static_cast<int>(accepted.size());
     if (n == 0) continue;
+    // Median reorders the accepted heights; what follows does not depend on their order.
+    const double median = Median(&accepted);
     const double* h = accepted.data();
-    values.assign(h, h + n);
-    const double median = Median(&values);
     deviations.resize(n);
     for (int i = 0; i < n; ++i) deviations[i] = std::abs(h[i] - median);
     const double mad = Median(&deviations);

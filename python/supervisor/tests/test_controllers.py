@@ -210,6 +210,16 @@ def test_the_minus_30_percent_model_case_builds_with_a_process_derived_at_0_7(tm
     assert wrong["a"] == pytest.approx(0.7 * base["a"]) and wrong["b"] == pytest.approx(0.7 * base["b"])
 
 
+def test_a_case_summary_says_how_the_last_20_layers_sit_against_the_goal():
+    from arcloop.experiments.controllers import ControllerCase
+
+    t = [0.5] * 20 + [0.2] * 10 + [0.4] * 10 + [0.25] * 19 + [0.35]   # 60 layers
+    s = ControllerCase("arcloop", "bent_tube_45", "cold", true_rmse_mm=t).summary()
+    assert s["true_last20_median_mm"] == pytest.approx(0.25)           # 19 x 0.25, one 0.35
+    assert s["true_share_over_goal_after_20"] == pytest.approx(11 / 40)  # 10 x 0.4 and the 0.35 of 40
+    assert "true_last20_median_mm" not in ControllerCase("lab", "bent_tube_45", "cold", true_rmse_mm=t[:39]).summary()
+
+
 def test_short_in_process_experiment_writes_the_summary(tmp_path, capsys):
     from arcloop.cli import main
 

@@ -48,6 +48,10 @@ def _median_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
     for k in ("true_final_rmse_mm", "true_max_rmse_mm", "final_rmse_mm", "max_rmse_mm"):
         vals = [e[k] for e in entries if e.get(k) is not None]
         out[k] = float(np.median(vals)) if vals else None
+    for k in ("true_last20_median_mm", "true_share_over_goal_after_20"):   # builds of 40 layers or more
+        vals = [e[k] for e in entries if e.get(k) is not None]
+        if vals:
+            out[k] = float(np.median(vals))
     out["standoff_events"] = max(e["standoff_events"] for e in entries)
     out["completed_layers"] = min(e["completed_layers"] for e in entries)
     out["planned_layers"] = max(e["planned_layers"] for e in entries)

@@ -79,6 +79,11 @@ class ControllerCase:
     def summary(self) -> dict[str, Any]:
         d = {k: getattr(self, k) for k in ("true_final_rmse_mm", "true_max_rmse_mm", "final_rmse_mm", "max_rmse_mm",
                                            "standoff_events", "completed_layers", "planned_layers")}
+        t = np.asarray(self.true_rmse_mm or [], float)
+        t = t[np.isfinite(t)]
+        if t.size >= 40:   # the final layer is one draw: how the last 20 layers sit against the goal
+            d["true_last20_median_mm"] = float(np.median(t[-20:]))
+            d["true_share_over_goal_after_20"] = float(np.mean(t[20:] > GOAL_FINAL_MM))
         if self.note:
             d["note"] = self.note
         return d
@@ -161,14 +166,13 @@ def derived_process(model: str, out_dir: Path, share: float = 0.3) -> Path:
     written (atomically) into ``out_dir``: the robustness case of a wrong model."""
     import yaml
 
-    from arcloop.loop.build import MODELS
     from arcloop.util.atomic import write_bytes
 
-    data = yaml.safe_load(Path(MODELS[model]).read_text())
+    data = yaml.safe_load(Path(PROCESS_FILES[model]).read_text())
     model_key = data["model"] if "model" in data else data
     for key in ("a", "b"):
         if key not in model_key:
-            raise ValueError(f"{MODELS[model]}: no model key {key!r} to derive the wrong-model process from")
+            raise ValueError(f"{PROCESS_FILES[model]}: no model key {key!r} to derive the wrong-model process from")
         model_key[key] = float(model_key[key]) * (1 + share)
     if "name" in data:
         data["name"] = f"{data['name']}_wrong{int(round(share * 100))}"

@@ -55,7 +55,7 @@ class _FirstSubscribe:
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         with self._lock:
-            self._topics.add(str(getattr(channel, "topic", channel)))
+            self._topics.add(channel.topic)   # a foxglove.websocket.ChannelView
         self.subscribed.set()
 
     def topics(self) -> int:
