@@ -40,6 +40,7 @@ camera:                        # FLIR A320 on the MA1440 flange (docs/flame.md)
     kind: twin                 # twin | files | device | gstreamer
     uri: ""
     fps: 30.0
+    idle_fps: 1.0              # while no layer is armed (interpass waits): the daemon asks the camera for this
     bit_depth: 16              # raw counts
     rotation_deg: 0            # the lab's recorded frames were rotated 90
     timestamp_offset_s: 0.0

@@ -34,6 +34,9 @@ Daemon::Daemon(Bus& bus, CellConfig config)
     } catch (const nlohmann::json::exception& e) {
       throw InvalidArgument(std::string("layer: not JSON: ") + e.what());
     }
+    // The camera at its full rate before the layer is armed: its frames are the layer's measurement.
+    std::lock_guard<std::mutex> rate_lock(camera_rate_mu_);
+    SetCameraRateLocked(camera_fps_, false);
     return QueryAnswer{monitor_->BeginLayer(spec).dump()};
   }));
   declarations_.push_back(bus_.DeclareQueryable(keys_.SpeedPlan(), [this](const Query& q) {
@@ -142,7 +145,11 @@ nlohmann::json Daemon::Status() const {
                                                             {"gaps", camera_source_->gaps()}}
                                            : nlohmann::json()},
           {"genicam", genicam_ ? GenicamStatus(*genicam_) : nlohmann::json()},
-          {"measurement", monitor_ ? monitor_->Stats() : nlohmann::json()}};
+          {"measurement", monitor_ ? monitor_->Stats() : nlohmann::json()},
+          {"camera_rate", camera_control_pub_ ? nlohmann::json{{"fps", camera_fps_},
+                                                               {"idle_fps", camera_idle_fps_},
+                                                               {"changes", camera_rate_changes_.load()}}
+                                              : nlohmann::json()}};
 }
 
 void Daemon::StartMeasurement() {
@@ -177,6 +184,12 @@ void Daemon::StartMeasurement() {
                        "twin stamps frames with the twin's controller clock: use a host-stamped camera source "
                        "(genicam, device, gstreamer, files) or controller.protocol ethernet");
   options.clock = kind == "twin" ? FusionClock::kController : FusionClock::kHost;
+  camera_fps_ = src.value("fps", 30.0);
+  camera_idle_fps_ = src.value("idle_fps", 0.0);
+  // Only a camera on the bus follows the rate asked here (the config schema refuses idle_fps for the
+  // other sources).
+  if (kind == "twin" && camera_idle_fps_ > 0)
+    camera_control_pub_ = bus_.DeclarePublisher(keys_.CameraControl(), Delivery::kReliable);
   options.rotation_deg = src.at("rotation_deg").get<int>();
   options.bit_depth = src.at("bit_depth").get<int>();
   options.timestamp_offset_s = src.at("timestamp_offset_s").get<double>();
@@ -270,13 +283,29 @@ void Daemon::TelemetryLoop() {
       robot_state_pub_->Put(msg.dump());
     }
     WatchHses();
-    if (std::chrono::steady_clock::now() >= next_stats) {
+    const bool each_second = std::chrono::steady_clock::now() >= next_stats;
+    WatchCameraRate(each_second);
+    if (each_second) {
       next_stats += std::chrono::seconds(1);
       stats_pub_->Put(Status().dump());
     }
     std::unique_lock<std::mutex> lock(stop_mu_);
     stop_cv_.wait_for(lock, std::chrono::milliseconds(20), [this] { return stopping_.load(); });
   }
+}
+
+void Daemon::SetCameraRateLocked(double fps, bool republish) {
+  if (!camera_control_pub_ || (fps == camera_rate_now_ && !republish)) return;
+  if (fps != camera_rate_now_) camera_rate_changes_.fetch_add(1, std::memory_order_relaxed);
+  camera_rate_now_ = fps;
+  camera_control_pub_->Put(nlohmann::json{{"fps", fps}}.dump());
+}
+
+void Daemon::WatchCameraRate(bool republish) {
+  if (!camera_control_pub_ || !monitor_) return;
+  std::unique_lock<std::mutex> lock(camera_rate_mu_, std::try_to_lock);
+  if (!lock.owns_lock()) return;  // a layer is being armed: it sets the rate
+  SetCameraRateLocked(monitor_->armed() ? camera_fps_ : camera_idle_fps_, republish);
 }
 
 void Daemon::Stop() {
@@ -300,6 +329,7 @@ void Daemon::Stop() {
   for (auto it = declarations_.rbegin(); it != declarations_.rend(); ++it) (*it)->Undeclare();
   declarations_.clear();
   if (robot_state_pub_) robot_state_pub_->Undeclare();
+  if (camera_control_pub_) camera_control_pub_->Undeclare();
   if (stats_pub_) stats_pub_->Undeclare();
 }
 

@@ -113,6 +113,14 @@ def test_closed_loop_build_against_the_twin(tmp_path):
 
     report = json.loads((out / "report.json").read_text())
     assert report["planned_layers"] == 5 and report["jobs_sent"] == 5 and report["frames_processed"] > 500
+    # The camera at the daemon's idle rate (camera.source.idle_fps, 1 Hz) while no layer is armed: the four
+    # 60 s interpass waits are ~240 frames, not 7,200 (at 30 Hz throughout the twin would have sent about
+    # 30 x the controller time); the daemon asked for its full rate at every layer and the twin followed.
+    with sqlite3.connect(db) as c:
+        twin_status = json.loads(c.execute("SELECT value FROM meta WHERE key = 'twin_status'").fetchone()[0])
+    waits = 4 * 60.0
+    assert twin_status["camera_rate_changes"] >= 2 * 4 and twin_status["camera_control_bad"] == 0
+    assert twin_status["frames_sent"] < 30.0 * (report["controller_time_s"] - 0.9 * waits), twin_status
     assert report["wall_s"] > 0 and report["speedup_over_real_time"] > 1
     # the speed-up counts the controller's arc-on and motion time only (no dwell, no time between jobs)
     assert 0 < report["motion_arc_time_s"] < report["controller_time_s"]

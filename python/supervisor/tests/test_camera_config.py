@@ -62,3 +62,24 @@ def test_camera_config_builds_the_core_camera_model():
     assert np.allclose(model.X_FC, np.array(cam.hand_eye_matrix()))
     ray = model.pixel_to_ray(cam.cx, cam.cy)
     assert np.allclose(ray, [0, 0, 1])
+
+
+@pytest.mark.parametrize("override, match", [
+    ({"camera": {"source": {"kind": "files", "uri": "/tmp", "idle_fps": 1.0}}},
+     r"cell\.yaml: camera\.source\.idle_fps: only a twin source follows the daemon's rate, not files"),
+    ({"camera": {"source": {"idle_fps": 40.0}}}, r"camera\.source\.idle_fps: expected at most fps \(30\), got 40"),
+    ({"camera": {"source": {"idle_fps": 0.5}}},
+     r"cell\.yaml: camera\.source\.idle_fps: 0\.5 Hz gives a frame every 2 s, but safety\.stream_timeout_s 2 s "
+     r"needs at least two frames within it \(>= 1 Hz\)"),
+    ({"camera": {"source": {"idle_fps": 2.0}}, "safety": {"stream_timeout_s": 0.5}},
+     r"safety\.stream_timeout_s 0\.5 s needs at least two frames within it \(>= 4 Hz\)"),
+])
+def test_a_bad_idle_frame_rate_is_refused_naming_the_file_and_key(override, match):
+    with pytest.raises(ConfigError, match=match):
+        load_cell_config(REPO / "config" / "cell.yaml", override)
+
+
+def test_the_repository_cell_streams_at_1_hz_between_layers():
+    src = load_cell_config(REPO / "config" / "cell.yaml").camera.source
+    assert (src.fps, src.idle_fps) == (30.0, 1.0)
+    assert load_cell_config(REPO / "config" / "cells" / "twin_stock.yaml").camera.source.idle_fps == 0.0

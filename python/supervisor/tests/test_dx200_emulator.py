@@ -526,3 +526,70 @@ def test_motion_arc_time_counts_motion_and_arc_not_the_dwell(tmp_path, layer):
         assert dwell == pytest.approx(3.0, abs=1e-9) and motion > 10.0
         assert emu.motion_arc_time == pytest.approx(motion, abs=1e-6)
         assert emu.sim_time >= motion + dwell - 1e-6
+
+
+def _run_collecting(tmp_path: Path, written, dwell_time_scale: float | None) -> tuple[list, list[tuple[int, bool]]]:
+    """Runs ``written`` with the state stream on: (segment events, (clock ms, running) per packet)."""
+    rx = StateReceiver("127.0.0.1", 0)
+    packets: list[tuple[int, bool]] = []
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            s = rx.recv(0.05)
+            if s is not None:
+                packets.append((s.clock, s.running))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        with Dx200Emulator(time_scale=20.0, dwell_time_scale=dwell_time_scale, jobs_dir=tmp_path / "JOB",
+                           state_to=("127.0.0.1", rx.port)) as emu:
+            segs: list = []
+            emu.on_segment(segs.append)
+            c = _client(emu)
+            for f, text in written.files.items():
+                c.upload_job(f, text)
+            with c:
+                c.svon(True)
+                _run(c, written.main, timeout_s=60)
+            motion_arc = emu.motion_arc_time
+        time.sleep(0.1)
+    finally:
+        stop.set()
+        reader.join(2.0)
+        rx.close()
+    return [s for s in segs if s.kind == "end"], packets, motion_arc
+
+
+def test_a_dwell_runs_faster_in_longer_steps_and_the_controller_times_stay(tmp_path, layer):
+    """dwell_time_scale: while the controller only counts a TIMER down with the arc off, the clock takes
+    longer steps at the faster scale; every step's controller time, the motion-and-arc time and the motion's
+    packet spacing are those of a run without it."""
+    import dataclasses
+
+    lj, _ = layer
+    written = write_layer_job(dataclasses.replace(lj, dwell_s=30.0))
+    ends0, packets0, arc0 = _run_collecting(tmp_path / "a", written, None)
+    ends1, packets1, arc1 = _run_collecting(tmp_path / "b", written, 2000.0)
+    assert [(e.op, e.line) for e in ends0] == [(e.op, e.line) for e in ends1]
+    # the job starts when START arrives (the clock runs between jobs here): times from the first step's end
+    assert np.allclose([e.time_s - ends0[0].time_s for e in ends0], [e.time_s - ends1[0].time_s for e in ends1],
+                       atol=1e-9)
+    assert arc1 == pytest.approx(arc0, abs=1e-9)
+    timer = next(e for e in ends1 if e.op == "TIMER")
+    t0_ms, t1_ms = (timer.time_s - timer.duration_s) * 1e3, timer.time_s * 1e3
+
+    def gaps(packets, inside: bool) -> np.ndarray:
+        clocks = np.array([c for c, run in packets if run], float)
+        d, mid = np.diff(clocks), clocks[1:]
+        sel = (mid > t0_ms + 1000) & (mid < t1_ms - 1000) if inside else (mid > t1_ms + 100)
+        return d[sel]
+
+    # at most 2000 packets per wall second: time scale 20 is a step of ceil(250 * 20 / 2000) = 3 ticks (12 ms);
+    # the dwell at 2000, 250 ticks (1 s)
+    assert set(gaps(packets0, True)) == {12.0} and set(gaps(packets0, False)) == {12.0}
+    assert set(gaps(packets1, True)) == {1000.0}
+    assert set(gaps(packets1, False)) == {12.0}      # the welding after the dwell: the usual steps
+    with pytest.raises(ValueError, match="dwell_time_scale"):
+        Dx200Emulator(time_scale=20.0, dwell_time_scale=10.0)

@@ -28,6 +28,9 @@ class Keys {
   std::string DaemonLayer() const;       ///< arcloop/<cell>/daemon/layer (queryable: arm a layer, JSON)
   std::string RobotState() const;        ///< arcloop/<cell>/robot/state (publication, JSON)
   std::string CameraFrame() const;       ///< arcloop/<cell>/camera/frame (publication, frame message)
+  /// arcloop/<cell>/camera/control (publication by the daemon, JSON {"fps": frames/s}: the rate it asks
+  /// of a camera on the bus, the twin's)
+  std::string CameraControl() const;
   std::string FlameObservation() const;  ///< arcloop/<cell>/flame/observation (publication, JSON)
   std::string LayerHeights(int layer) const;  ///< arcloop/<cell>/layer/<n>/heights (publication + queryable)
   std::string LayerHeightsAll() const;        ///< arcloop/<cell>/layer/*/heights (every layer's heights)

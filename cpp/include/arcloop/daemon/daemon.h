@@ -57,6 +57,12 @@ class Daemon {
   void OnState(double t_host_s, const Dx200State& state);
   // Non-real-time: publishes robot state (<= 50 Hz) and stats (1 Hz).
   void TelemetryLoop();
+  // The camera's frame rate (a camera on the bus, camera.source.kind twin, with camera.source.idle_fps
+  // > 0): fps while a layer is armed, idle_fps while none is. Under camera_rate_mu_; `republish`: say
+  // the rate again although it did not change (a camera that joined late learns it).
+  void SetCameraRateLocked(double fps, bool republish);
+  // Telemetry thread: back to idle_fps once the armed layer has ended; the rate again every second.
+  void WatchCameraRate(bool republish);
 
   Bus& bus_;
   CellConfig config_;
@@ -81,6 +87,15 @@ class Daemon {
   std::int64_t last_frame_ns_{0};
   std::atomic<long> speed_queries_{0};  ///< speed/plan queries received (answered or refused)
   std::atomic<long> layer_queries_{0};  ///< daemon/layer queries received (armed or refused)
+
+  // Arming a layer and the idle switch both take camera_rate_mu_, so a layer armed just after the
+  // telemetry thread looked is never left at the idle rate.
+  std::mutex camera_rate_mu_;
+  std::unique_ptr<Publisher> camera_control_pub_;  // arcloop/<cell>/camera/control; null: no rate control
+  double camera_fps_{30.0};       ///< camera.source.fps: frames/s while a layer is armed
+  double camera_idle_fps_{0.0};   ///< camera.source.idle_fps: frames/s while none is (0: no control)
+  double camera_rate_now_{0.0};   ///< the rate last asked (0: none yet)
+  std::atomic<long> camera_rate_changes_{0};
 
   // Latest controller state: written by the state thread (try-lock: a busy slot skips one
   // packet rather than block), read by the telemetry thread.

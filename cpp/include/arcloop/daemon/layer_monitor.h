@@ -96,6 +96,8 @@ class LayerMonitor {
   /// "X_SP" (4x4 row-major: the part frame on the table, mm), optional "height_offset_mm"
   /// (subtracted from every height). Throws InvalidArgument naming the field.
   nlohmann::json BeginLayer(const nlohmann::json& spec);
+  /// Whether a layer is armed and not ended yet (any thread).
+  bool armed() const { return armed_layer_.load(std::memory_order_acquire) >= 0; }
   /// The finished layer's heights, if kept (not real time).
   std::optional<nlohmann::json> Heights(int layer) const;
   /// Counters and latency percentiles (not real time).

@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--missing-fraction-max", type=float, default=None, metavar="F",
                    help="pause when more of a layer's segments than F have no height (default: 0.25)")
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
+    p.add_argument("--dwell-speedup", type=float, default=20.0,
+                   help="twin: a dwell (a TIMER with the arc off: an interpass wait) runs this many times faster "
+                        "than --time-scale (default 20; 1: no faster)")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
     p.add_argument("--twin-renderer", choices=("auto", "core", "python"), default="auto",
@@ -143,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         if args.layers is not None and args.layers < 1:
             print("arcloop build: error: --layers must be >= 1", file=sys.stderr)
             return 2
-        twin = TwinOptions(time_scale=args.time_scale, fps=args.fps, seed=args.seed,
+        twin = TwinOptions(time_scale=args.time_scale, dwell_speedup=args.dwell_speedup, fps=args.fps, seed=args.seed,
                            config=args.config if args.config != DEFAULT_CELL_CONFIG else None, faults=faults,
                            renderer=args.twin_renderer, frame_drop_fraction=args.twin_frame_drop,
                            camera_time_offset_s=args.twin_camera_offset, camera_errors=args.twin_camera_errors,

@@ -128,6 +128,10 @@ class FrameSourceConfig:
                                   "before it gives up (s; a camera still booting after power-on).", min=0.0,
                                   max=600.0)
     fps: float = field(30.0, doc="Nominal frame rate (Hz); files are replayed at this rate.", min=0.1, max=1000.0)
+    idle_fps: float = field(0.0, doc="twin: the frame rate the daemon asks of the camera while no layer is armed "
+                            "(interpass waits, moves between layers: only the interpass rule's IR reading needs a "
+                            "frame then), fps again when it arms one (Hz; 0: always fps). At most fps, and a frame "
+                            "at least twice within safety.stream_timeout_s.", min=0.0, max=1000.0)
     bit_depth: int = field(16, doc="16: raw counts (the A320's radiometric stream); 8: display-scaled grey.",
                            choices=(8, 16))
     rotation_deg: int = field(0, doc="Clockwise rotation the source applies to the sensor image; frames are "
@@ -142,6 +146,12 @@ class FrameSourceConfig:
             raise ConfigError(f"roi: expected [x, y, width, height] with width, height > 0, got {self.roi}")
         if self.kind == "genicam" and not self.uri:
             raise ConfigError("uri: a genicam source needs the camera's device id or IP address")
+        if self.idle_fps > 0 and self.kind != "twin":
+            # GenICam could (AcquisitionFrameRate), but its gap timeout (timeout_s) and reconnects would
+            # have to follow the rate: not built (docs/twin.md)
+            raise ConfigError(f"idle_fps: only a twin source follows the daemon's rate, not {self.kind}; use 0")
+        if self.idle_fps > self.fps:
+            raise ConfigError(f"idle_fps: expected at most fps ({self.fps:g}), got {self.idle_fps:g}")
 
 
 @dataclass
@@ -247,6 +257,14 @@ def load_cell_config(path: str | Path, override: dict | None = None) -> CellConf
     """Loads and validates a cell config; raises ConfigError naming the file and key. Relative key
     paths (zenoh.tls) are made absolute against the file's folder."""
     cfg = schema.load(CellConfig, path, override)
+    idle, timeout = cfg.camera.source.idle_fps, cfg.safety.stream_timeout_s
+    if idle > 0 and 2.0 / idle > timeout:
+        # The stream watch would take a camera at the idle rate for a lost one during a job between
+        # layers. (Checked on the file, in controller time = wall time; a twin's derived config scales
+        # the watch's timeout to its time scale, and its frames come as much faster.)
+        raise ConfigError(f"{path}: camera.source.idle_fps: {idle:g} Hz gives a frame every {1 / idle:g} s, but "
+                          f"safety.stream_timeout_s {timeout:g} s needs at least two frames within it "
+                          f"(>= {2 / timeout:g} Hz)")
     tls, folder = cfg.zenoh.tls, Path(path).absolute().parent
     for key, value in tls.paths().items():
         if value and not Path(value).is_absolute():

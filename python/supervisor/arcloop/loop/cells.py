@@ -40,6 +40,7 @@ class TwinOptions:
 
     time_scale: float = 20.0     #: upper bound of controller seconds per wall second
     fps: float = 30.0            #: camera frames per controller second
+    dwell_speedup: float = 20.0  #: a dwell (TIMER, arc off: an interpass wait) runs this many times faster
     seed: int = 0                #: random seed of the plant and the camera
     faults: list[str] = field(default_factory=list)   #: KIND@LAYER faults to inject (arcloop.twin.faults)
     config: str | None = None    #: the twin's cell YAML (default config/cell.yaml; config/cells/twin_stock.yaml: HSES + GenICam)
@@ -62,6 +63,8 @@ class TwinOptions:
         out = []
         if not (math.isfinite(self.time_scale) and 0.1 <= self.time_scale <= 1000.0):
             out.append(f"--time-scale: expected 0.1..1000 controller seconds per wall second, got {self.time_scale}")
+        if not (math.isfinite(self.dwell_speedup) and 1.0 <= self.dwell_speedup <= 1000.0):
+            out.append(f"--dwell-speedup: expected 1..1000 (times --time-scale), got {self.dwell_speedup}")
         if not (math.isfinite(self.fps) and 1.0 <= self.fps <= 1000.0):
             out.append(f"--fps: expected 1..1000 frames per controller second, got {self.fps}")
         if not 0 <= self.seed < 2**32:
@@ -358,7 +361,8 @@ class LoopbackTwin:
             self._wait_listening(port, 20.0)
         cmd = [sys.executable, "-m", "arcloop", "twin", "--log-level", "warning", "--config", str(daemon_cfg), "run",
                "--plan", str(plan_path), "--connect", endpoint, "--state-to", f"127.0.0.1:{udp}",
-               "--time-scale", str(opts.time_scale), "--fps", str(opts.fps), "--seed", str(opts.seed),
+               "--time-scale", str(opts.time_scale), "--dwell-speedup", str(opts.dwell_speedup),
+               "--fps", str(opts.fps), "--seed", str(opts.seed),
                "--renderer", opts.renderer, "--camera-truth", str(run / TRUTH_FILE)]
         # Each fault fires once per build folder: the twin records what fired, a resumed twin skips it.
         fired_file = run / "twin_faults_fired.json"

@@ -217,6 +217,7 @@ class _LayerRun:
 @dataclass
 class TwinSettings:
     time_scale: float = 20.0        # controller seconds per wall second
+    dwell_speedup: float = 20.0     # a dwell (TIMER, arc off) runs this many times faster than time_scale
     fps: float = 30.0               # camera frames per controller second
     arc_offset_mm: float = 1.5      # the arc's bright centre above the surface (removed by calibration)
     seed: int = 0
@@ -276,8 +277,14 @@ class TwinCell:
             log.warning("controller.ftp_password is empty: the twin's FTP server (%s) lets anyone who reaches it "
                         "replace jobs", ctl.host)
         # The controller's servers (FTP, port 80, HSES) on the cell YAML's address only, with its login.
+        if not (math.isfinite(settings.dwell_speedup) and 1.0 <= settings.dwell_speedup <= 1000.0):
+            raise ValueError(f"dwell speed-up: expected 1..1000, got {settings.dwell_speedup}")
+        # An interpass wait is a TIMER with the arc off: the controller only counts. The twin lets that
+        # pass faster (the part cools by its controller time all the same; the camera streams at the rate
+        # the daemon set for no armed layer); the speed-up counts arc-on and motion time only.
         self.emu = Dx200Emulator(host=ctl.host, state_to=state_to, time_scale=settings.time_scale,
-                                 ftp_user=ctl.ftp_user, ftp_password=ctl.ftp_password)
+                                 ftp_user=ctl.ftp_user, ftp_password=ctl.ftp_password,
+                                 dwell_time_scale=settings.time_scale * settings.dwell_speedup)
         # Where the camera robot was left: the twin starts it at the plan's first camera pose; from there
         # only the layers' camera jobs (RB2) move it.
         self.emu.set_robot2(self.camera_q[0])
@@ -316,6 +323,12 @@ class TwinCell:
         self._stop = threading.Event()
         self._next_frame_t = 0.0      # controller time of the next frame (the camera's instants on the clock)
         self._period = 1.0 / settings.fps
+        #: the frame rate the daemon asked last (camera/control; None: none asked): the clock's thread takes
+        #: it up at its next instant (the subscriber only writes this one attribute: no lock with the clock)
+        self._fps_asked: float | None = None
+        self.fps_now = settings.fps               # the camera's rate now (at most settings.fps: its fastest)
+        self.camera_rate_changes = 0
+        self.camera_control_bad = 0
         self._frame_lock = threading.Lock()   # held while a frame is taken or published (stop() waits for it)
         self._pending: list[tuple[bytes, bytes | None]] = []   # frames taken in this clock step, not yet published
         #: the camera no longer holds the clock through a gate (it takes its frames on the clock's thread):
@@ -652,7 +665,7 @@ class TwinCell:
         fx = self.truth.scene
         if fx.arc_wander_mm <= 0 and fx.arc_flutter_mm <= 0:
             return 0.0
-        a = math.exp(-1.0 / (self.s.fps * max(fx.arc_wander_corr_s, 1e-6)))
+        a = math.exp(-1.0 / (self.fps_now * max(fx.arc_wander_corr_s, 1e-6)))
         z = self._chain_rng.standard_normal(2)
         self._wander_mm = a * self._wander_mm + fx.arc_wander_mm * math.sqrt(1.0 - a * a) * float(z[0])
         return self._wander_mm + fx.arc_flutter_mm * float(z[1])
@@ -680,7 +693,31 @@ class TwinCell:
     # falls behind), so the twin runs as fast as its slowest part, never faster than --time-scale, and no
     # frame is skipped.
     def next_instant(self) -> float:
+        asked = self._fps_asked
+        if asked is not None and min(asked, self.s.fps) != self.fps_now:
+            self._set_rate(min(asked, self.s.fps))
         return self._next_frame_t
+
+    def _set_rate(self, fps: float) -> None:
+        """The camera's frame rate from now (clock thread): a faster rate's first frame comes one new period
+        from now, not at the slow rate's next instant."""
+        self.fps_now = fps
+        self._period = 1.0 / fps
+        self._next_frame_t = min(self._next_frame_t, self.emu.sim_time + self._period)
+        self.camera_rate_changes += 1
+
+    def _on_camera_control(self, sample: Any) -> None:
+        """camera/control from the daemon: {"fps": frames per second} (its rate for no armed layer, or its full
+        rate when it arms one), as a GenICam camera takes AcquisitionFrameRate."""
+        try:
+            fps = float(json.loads(bytes(sample.payload.to_bytes()))["fps"])
+            if not (math.isfinite(fps) and 0.0 < fps <= 1000.0):
+                raise ValueError(f"fps {fps} not in (0, 1000]")
+        except (ValueError, KeyError, TypeError) as e:
+            self.camera_control_bad += 1
+            log.warning("twin camera: camera/control not understood (%s): ignored", e)
+            return
+        self._fps_asked = fps
 
     def at_instant(self, t: float, after_job: bool = False) -> None:
         with self._frame_lock:
@@ -748,6 +785,8 @@ class TwinCell:
                     "standoff_flags": {str(k): v for k, v in self.flags.items()},
                     "standoff_limit_mm": self.plant.params.standoff_limit_mm,
                     "frames_sent": self.frames_sent, "frames_dropped": self.frames_dropped,
+                    "camera_fps": self.fps_now, "camera_rate_changes": self.camera_rate_changes,
+                    "camera_control_bad": self.camera_control_bad,
                     "camera_stalls": self.camera_stalls, "renderer": self.renderer.backend,
                     "partial_layers": {str(k): v for k, v in self.partial.items()},
                     "faults_armed": [str(f) for f in self.faults.armed],
@@ -785,6 +824,7 @@ class TwinCell:
             self.keys.twin_state, lambda q: answer(q, self.state_bytes)))
         self._decls.append(self.session.declare_queryable(
             self.keys.twin_status, lambda q: answer(q, lambda: json.dumps(self.status()))))
+        self._decls.append(self.session.declare_subscriber(self.keys.camera_control, self._on_camera_control))
         self._decls.append(self.session.liveliness().declare_token(self.keys.twin_alive))
         self.emu.instants = self
         return ports

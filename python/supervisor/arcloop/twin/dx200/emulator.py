@@ -13,7 +13,8 @@ Serves, on ``host`` (127.0.0.1 by default):
   cycle, variables and file write / list / delete over the same controller and job store.
 
 Jobs run in the interpreter (:mod:`.interpreter`) with the step timing of :mod:`.motion` and the
-kinematics of ``arcloop.core`` (:mod:`.kinematics`). ``time_scale`` > 1 runs faster than real time.
+kinematics of ``arcloop.core`` (:mod:`.kinematics`). ``time_scale`` > 1 runs faster than real time;
+``dwell_time_scale`` runs a dwell (a TIMER with the arc off) faster still.
 
 Programmatic API (for the twin's cell and tests)::
 
@@ -86,6 +87,8 @@ class Dx200Emulator:
         urdf_path: the cell URDF of the kinematics (default ``urdf/cell.urdf``).
         hses_port, hses_file_port: the HSES robot-control and file-control UDP ports (0: free ones);
             ``hses_port=None``: no HSES.
+        dwell_time_scale: controller seconds per wall second while the controller only counts a TIMER
+            down with the arc off (>= time_scale; None: time_scale).
     """
 
     TICK_S = TICK_S
@@ -97,9 +100,11 @@ class Dx200Emulator:
                  max_packet_rate_hz: float = 2000.0, command_timeout_s: float = 30.0,
                  interpolation: str = "tcp", payload_timeout_s: float = 2.0, ftp_password: str = "",
                  urdf_path: str | Path | None = None, hses_port: int | None = 0,
-                 hses_file_port: int = 0, ftp_user: str = "ftp") -> None:
+                 hses_file_port: int = 0, ftp_user: str = "ftp", dwell_time_scale: float | None = None) -> None:
         if not (time_scale > 0 and math.isfinite(time_scale)):
             raise ValueError(f"time_scale: expected a positive number, got {time_scale}")
+        if dwell_time_scale is not None and not (dwell_time_scale >= time_scale and math.isfinite(dwell_time_scale)):
+            raise ValueError(f"dwell_time_scale: expected a number >= time_scale ({time_scale}), got {dwell_time_scale}")
         if interpolation not in ("joint", "tcp"):
             raise ValueError(f"interpolation: expected joint or tcp, got {interpolation!r}")
         self.host = host
@@ -133,7 +138,7 @@ class Dx200Emulator:
                                            self._listeners)
         self._commands = Commands(self._state, self._interpreter, self._store)
         self._clock = StateClock(self._state, self._interpreter, self._listeners, self._lock, self.time_scale,
-                                 max_packet_rate_hz, state_to)
+                                 max_packet_rate_hz, state_to, dwell_time_scale)
         #: optional ``refuse_upload(file_name) -> why | None``: asked before an FTP upload is stored; a
         #: reason refuses it (``550 JOB REJECTED <why>``), the way a busy or full controller refuses a file
         self.refuse_upload: Callable[[str], str | None] | None = None
@@ -151,6 +156,11 @@ class Dx200Emulator:
     def clock_stats(self) -> dict[str, float]:
         """Wall seconds the clock slept to keep to ``time_scale`` while a job ran and while none ran."""
         return {"paced_running_s": self._clock.paced_running_s, "paced_idle_s": self._clock.paced_idle_s}
+
+    @property
+    def dwell_time_scale(self) -> float:
+        """Controller seconds per wall second during a dwell (a TIMER with the arc off)."""
+        return self._clock.dwell_time_scale
 
     @property
     def motion_arc_time(self) -> float:

@@ -144,6 +144,14 @@ class JobInterpreter:
             self.listeners.arc_event(ArcEvent(s.sim_time, True, s.job_name, s.job_line, self._condition, "resume",
                                               fraction))
 
+    def dwell_remaining(self) -> float | None:
+        """Controller seconds left of the step under way when it is a dwell (a TIMER with the arc off, the
+        job running, not held), else None: the only time in which the controller does nothing but count."""
+        st, s = self.step, self.s
+        if st is None or st.op != "TIMER" or s.arc_on or not s.running or s.held or self._starting:
+            return None
+        return st.duration - st.elapsed
+
     def progress(self) -> ProgressSample | None:
         """The sample of the step that runs now, or None."""
         st, s = self.step, self.s

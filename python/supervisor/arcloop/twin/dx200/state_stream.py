@@ -4,7 +4,10 @@ Controller time advances in ticks of 4 ms (250 Hz at ``time_scale`` 1), paced ag
 each tick the job interpreter runs and one packet goes to ``state_to`` carrying the exact state at its
 sample time (its clock word is controller time in ms), so the stream is deterministic whatever the
 host's scheduling. Above ``max_packet_rate_hz`` of wall time several ticks go into one step and only its
-last state is sent (the stream is decimated). Progress samples go to the listeners once per step.
+last state is sent (the stream is decimated). Progress samples go to the listeners once per step. While
+the controller only counts a TIMER down with the arc off (a dwell), the clock may run at
+``dwell_time_scale`` instead (the twin's interpass waits: controller time, packets and frames as ever, in
+less wall time).
 
 The twin's camera takes its frames on this clock (:class:`Instants`): a step that spans a frame's
 instant first advances the controller to exactly that instant, lets the camera take its frame there
@@ -62,7 +65,7 @@ class StateClock:
 
     def __init__(self, state: ControllerState, interpreter: JobInterpreter, listeners: Listeners,
                  lock: threading.RLock, time_scale: float, max_packet_rate_hz: float,
-                 state_to: tuple[str, int] | None) -> None:
+                 state_to: tuple[str, int] | None, dwell_time_scale: float | None = None) -> None:
         self.s = state
         self.interpreter = interpreter
         self.listeners = listeners
@@ -72,6 +75,11 @@ class StateClock:
         self.max_packet_rate_hz = max_packet_rate_hz
         ticks_per_step = max(1, math.ceil(dx.STATE_RATE_HZ * time_scale / max_packet_rate_hz))
         self.dt = TICK_S * ticks_per_step    # controller time per step
+        #: controller seconds per wall second while the controller only counts a TIMER down with the arc
+        #: off (a dwell: nothing moves, nothing welds; the twin: an interpass wait need not cost its wall
+        #: time); the steps are longer by as much, so the packets keep to max_packet_rate_hz
+        self.dwell_time_scale = max(time_scale, float(dwell_time_scale or time_scale))
+        self._dwell_ticks = max(1, math.ceil(dx.STATE_RATE_HZ * self.dwell_time_scale / max_packet_rate_hz))
         #: optional ``gate(t)``: called before controller time advances to t; it may block (a listener may
         #: hold the clock until it has caught up: the emulator then runs as fast as its slowest part,
         #: never faster than time_scale)
@@ -158,10 +166,22 @@ class StateClock:
                 return
             inst = self.instants
 
-    def _step(self) -> tuple[ProgressSample | None, bytes | None]:
-        """One step under the lock: (progress sample, packet)."""
+    def _step_length(self) -> tuple[float, float]:
+        """(controller time of the next step, its time scale): a dwell's steps are longer and faster, up to
+        the dwell's end on the 4 ms tick grid, so the first step after it has the usual length."""
+        if self.dwell_time_scale <= self.time_scale:
+            return self.dt, self.time_scale
         with self._lock:
-            t_end = self.s.sim_time + self.dt
+            left = self.interpreter.dwell_remaining()
+        if left is None or left < 2 * self.dt:
+            return self.dt, self.time_scale
+        ticks = min(self._dwell_ticks, int(left / TICK_S))
+        return TICK_S * ticks, self.dwell_time_scale
+
+    def _step(self, dt: float) -> tuple[ProgressSample | None, bytes | None]:
+        """One step of ``dt`` under the lock: (progress sample, packet)."""
+        with self._lock:
+            t_end = self.s.sim_time + dt
             advancing = self.s.running or self.idle_clock
         if advancing and self.instants is not None:
             self._to_instants(t_end)
@@ -179,11 +199,11 @@ class StateClock:
 
     def run(self, stop: threading.Event) -> None:
         """The clock loop (run it on its own thread) until ``stop`` is set."""
-        wall_dt = self.dt / self.time_scale
         next_wall = time.monotonic()
         self._stop_event = stop
         while not stop.is_set():
-            next_wall += wall_dt
+            dt, scale = self._step_length()
+            next_wall += dt / scale
             delay = next_wall - time.monotonic()
             if delay > 0:
                 t_sleep = time.monotonic()
@@ -199,8 +219,8 @@ class StateClock:
                 next_wall = time.monotonic()
             gate = self.gate
             if gate is not None:
-                gate(self.s.sim_time + self.dt)
-            sample, packet = self._step()
+                gate(self.s.sim_time + dt)
+            sample, packet = self._step(dt)
             if time.monotonic() > next_wall + 0.5:   # a gate or an instant held the clock: resume from now
                 next_wall = time.monotonic()
             if sample is not None:
