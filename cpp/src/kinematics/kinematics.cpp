@@ -405,6 +405,26 @@ void PoseError(const Eigen::Isometry3d& X, const Eigen::Isometry3d& target, doub
   *rot = RotationAngle(X.linear().transpose() * target.linear());
 }
 
+// Gauss-Newton steps on an accurate pose error (quaternion log), which converge quadratically near a
+// solution; stops when not near one (the caller's solver failed or the seed is far) or when converged.
+// Returns the steps taken.
+int NewtonSteps(const KDL::Chain& chain, KDL::ChainJntToJacSolver& jac_solver, KDL::Jacobian& jac,
+                const Eigen::Isometry3d& X_B_target, KDL::JntArray& q, int max_steps) {
+  int steps = 0;
+  for (; steps < max_steps; ++steps) {
+    const Eigen::Isometry3d X = ToEigen(ChainPose(chain, q.data));
+    Eigen::Matrix<double, 6, 1> e;
+    e.head<3>() = X_B_target.translation() - X.translation();
+    const Eigen::AngleAxisd aa(Eigen::Quaterniond(X_B_target.linear() * X.linear().transpose()));
+    e.tail<3>() = aa.axis() * aa.angle();
+    if (!e.allFinite() || e.head<3>().norm() > 1.0 || e.tail<3>().norm() > 1e-2) break;  // not near
+    if (e.head<3>().norm() < 1e-11 && e.tail<3>().norm() < 1e-14) break;
+    jac_solver.JntToJac(q, jac);
+    q.data += jac.data.completeOrthogonalDecomposition().solve(e);
+  }
+  return steps;
+}
+
 }  // namespace
 
 IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isometry3d& X_W_target,
@@ -421,12 +441,27 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
   const KDL::Frame target = ToKdl(X_B_target);
   const KDL::Chain& chain = frame == ToolFrame::kTool ? d.chain_tool : d.chain_flange;
   // Weights: 1 mm of position counts like 0.01 rad of rotation (sqrt weights per KDL).
-  Eigen::Matrix<double, 6, 1> L;
-  L << 1.0, 1.0, 1.0, 100.0, 100.0, 100.0;
-  KDL::ChainIkSolverPos_LMA solver(chain, L, 1e-3 * options.position_tolerance_mm, options.max_iterations, 1e-15);
   KDL::JntArray q_init(n), q_out(n);
   KDL::ChainJntToJacSolver jac_solver(chain);
   KDL::Jacobian jac(n);
+  {
+    // A seed within a millimetre of the target (a path followed tick by tick: the twin's TCP-linear moves)
+    // needs no global solver: Newton from the seed, the LMA solver only when that does not reach it.
+    q_out.data = q_seed;
+    const int steps = NewtonSteps(chain, jac_solver, jac, X_B_target, q_out, 8);
+    const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
+    double pos, rot;
+    PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);
+    if (pos <= options.position_tolerance_mm && rot <= options.rotation_tolerance_rad &&
+        WithinLimits(model, m, q)) {
+      result.q = q;
+      result.info = IkInfo{IkStatus::kSolved, 1, steps, pos, rot};
+      return result;
+    }
+  }
+  Eigen::Matrix<double, 6, 1> L;
+  L << 1.0, 1.0, 1.0, 100.0, 100.0, 100.0;
+  KDL::ChainIkSolverPos_LMA solver(chain, L, 1e-3 * options.position_tolerance_mm, options.max_iterations, 1e-15);
   std::mt19937 rng(20261213u);
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
 
@@ -445,20 +480,8 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
     }
     q_init.data = seed;
     solver.CartToJnt(q_init, target, q_out);
-    // KDL's rotation error is computed through acos (noisy below ~1e-8 rad): finish with
-    // Gauss-Newton steps on an accurate error (quaternion log), which converge quadratically.
-    for (int polish = 0; polish < 4; ++polish) {
-      const Eigen::Isometry3d X = ToEigen(ChainPose(chain, q_out.data));
-      Eigen::Matrix<double, 6, 1> e;
-      e.head<3>() = X_B_target.translation() - X.translation();
-      const Eigen::AngleAxisd aa(Eigen::Quaterniond(X_B_target.linear() * X.linear().transpose()));
-      e.tail<3>() = aa.axis() * aa.angle();
-      if (!e.allFinite() || e.head<3>().norm() > 1.0 || e.tail<3>().norm() > 1e-2) break;  // not near: LMA failed
-      if (e.head<3>().norm() < 1e-11 && e.tail<3>().norm() < 1e-14) break;
-      jac_solver.JntToJac(q_out, jac);
-      const Eigen::VectorXd dq = jac.data.completeOrthogonalDecomposition().solve(e);
-      q_out.data += dq;
-    }
+    // KDL's rotation error is computed through acos (noisy below ~1e-8 rad): finish with Newton steps.
+    NewtonSteps(chain, jac_solver, jac, X_B_target, q_out, 4);
     const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
     double pos, rot;
     PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);

@@ -172,6 +172,26 @@ TEST_F(KinematicsTest, InverseKinematicsRoundTrips) {
   EXPECT_GE(solved, 95);
 }
 
+// A path followed tick by tick: the seed (the last tick's joints) is within a millimetre of the target.
+// Newton from the seed finds the solution of the seed's branch in a few steps (no global solver), at
+// the tolerances of the full solver.
+TEST_F(KinematicsTest, InverseKinematicsFromANearSeedStaysOnItsBranchInAFewSteps) {
+  std::mt19937 rng(12);
+  for (int trial = 0; trial < 100; ++trial) {
+    const Eigen::VectorXd q = RandomWithin(cell_.limits(Machine::kMA2010), rng, 0.2);
+    const Eigen::Isometry3d X = ForwardKinematics(cell_, Machine::kMA2010, q);
+    Eigen::VectorXd seed = q;
+    for (Eigen::Index i = 0; i < 6; ++i) seed[i] += std::uniform_real_distribution<double>(-2e-4, 2e-4)(rng);
+    const IkResult r = InverseKinematics(cell_, Machine::kMA2010, X, seed);
+    ASSERT_EQ(r.info.status, IkStatus::kSolved) << trial;
+    EXPECT_EQ(r.info.attempts, 1);
+    EXPECT_LE(r.info.iterations, 4) << trial;
+    EXPECT_LT((r.q - q).norm(), 1e-7) << trial;   // the seed's branch, not another solution
+    EXPECT_LE(r.info.position_error_mm, IkOptions{}.position_tolerance_mm);
+    EXPECT_LE(r.info.rotation_error_rad, IkOptions{}.rotation_tolerance_rad);
+  }
+}
+
 TEST_F(KinematicsTest, InverseKinematicsReportsAnUnreachablePose) {
   Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
   X.translation() = Eigen::Vector3d(5000, 0, 0);  // beyond the 2 m reach
