@@ -37,6 +37,10 @@ from arcloop.twin.dx200.state_packet import PacketEncoder
 log = logging.getLogger("arcloop.twin.dx200.state_stream")
 
 TICK_S = 1.0 / dx.STATE_RATE_HZ
+#: the frame after a job is taken only this soon after the job's stop (s of controller time): a frame
+#: period at the camera's full rate (33 ms at 30 Hz); a camera at a slow rate between layers (1 s) would
+#: otherwise move the controller on by up to its period after every job, and the part would cool by it
+AFTER_JOB_MAX_S = 0.1
 
 
 class Instants(Protocol):
@@ -146,7 +150,9 @@ class StateClock:
         stop (its clock word is in ms), and takes them there. Without it the twin's camera would go dark
         with the controller and the daemon would wait its quiet grace time (0.25 s of wall time) for the
         layer's last frames each layer; a real camera's next frame ends that wait. The controller moves on
-        by about one frame period of its time, the same whatever the host's speed."""
+        by about one frame period of its time, the same whatever the host's speed, and not at all when
+        the camera's next instant is more than AFTER_JOB_MAX_S away (a camera at its slow rate between
+        layers: no layer is armed, nothing waits for that frame)."""
         inst = self.instants
         if inst is None or self._stopping:
             return
@@ -156,6 +162,8 @@ class StateClock:
             last = self.s.sim_time   # the time of the packet that showed the stop
         while inst is not None and not self._stopping:
             t = inst.next_instant()
+            if t > last + AFTER_JOB_MAX_S:
+                return             # a camera at a slow rate (no layer armed: nobody waits for its frame)
             with self._lock:
                 if self.s.running:
                     return
