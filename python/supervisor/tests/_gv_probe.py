@@ -135,7 +135,8 @@ def twin_scenario(with_client: bool) -> dict:
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
     data = schema.to_dict(load_cell_config(REPO / "config/cell.yaml"))
-    data["camera"]["source"].update({"kind": "genicam", "uri": "127.0.0.1"})
+    # the GenICam source does not follow the daemon's idle rate (config.md): idle_fps 0
+    data["camera"]["source"].update({"kind": "genicam", "uri": "127.0.0.1", "idle_fps": 0.0})
     cfg = schema.from_mapping(CellConfig, data, "<genicam twin>")
     port = free_tcp_port()
     a = open_session(ZenohConfig(mode="peer", listen=[f"tcp/127.0.0.1:{port}"], multicast_scouting=False))

@@ -291,6 +291,9 @@ class _FakeSession:
     def declare_queryable(self, key, cb) -> _Declared:
         return _Declared()
 
+    def declare_subscriber(self, key, cb) -> _Declared:   # camera/control: no daemon here, the full rate
+        return _Declared()
+
     def liveliness(self) -> _FakeSession:
         return self
 
