@@ -3,8 +3,8 @@
 
 Runs ``arcloop build PART --cell twin --no-live --json ...`` and samples ``/proc/<pid>/stat`` (user +
 system time) of the supervisor and of its children (the daemon ``arcloopd``, the twin ``arcloop twin``)
-every 50 ms; a process's figure is its last sample before it exits (so up to 50 ms of CPU at its end
-can be missed). Prints the build's JSON line figures (speed-up, RMS errors) and, per process, CPU
+every ``--sample-s`` (0.25 s); a process's figure is its last sample before it exits (so up to that much
+CPU at its end can be missed; the sampler itself costs CPU the build then does not have). Prints the build's JSON line figures (speed-up, RMS errors) and, per process, CPU
 seconds and CPU seconds per controller second of arc-on + motion time.
 
     .venv/bin/python bench/build_cpu.py --layers 10 [--time-scale 100] [-- extra build args]
@@ -82,6 +82,10 @@ def main() -> int:
     ap.add_argument("--time-scale", type=float, default=100.0)
     ap.add_argument("--out", type=Path, default=None, help="build folder (default: a temporary one)")
     ap.add_argument("--threads", action="store_true", help="also CPU seconds per thread name (the 8 largest)")
+    ap.add_argument("--sample-s", type=float, default=0.25,
+                    help="seconds between two samples of /proc (default 0.25; every 0.05 s, with every thread's "
+                         "stat read, the sampler took enough of the 2 cores to slow a 20-layer build from ~31x "
+                         "to ~20x)")
     ap.add_argument("extra", nargs="*", help="more arguments for arcloop build (after --)")
     a = ap.parse_args()
     tmp = None
@@ -115,8 +119,9 @@ def main() -> int:
                 known = pid in last and last[pid][0] in ("daemon", "twin", "supervisor")
                 name = last[pid][0] if known else (role(cmdline(pid)) if pid != sup.pid else "supervisor")
                 last[pid] = (name, c)
-                per_thread.setdefault(pid, {}).update(threads_cpu(pid))
-        time.sleep(0.05)
+                if a.threads:
+                    per_thread.setdefault(pid, {}).update(threads_cpu(pid))
+        time.sleep(a.sample_s)
     wall = time.monotonic() - t0
     lines = [ln for ln in sup.stdout.read().splitlines() if ln.startswith("{")]
     res = json.loads(lines[-1]) if lines else {}
