@@ -39,6 +39,7 @@ std::string Keys::DaemonLayer() const { return Root() + "/daemon/layer"; }
 std::string Keys::RobotState() const { return Root() + "/robot/state"; }
 std::string Keys::CameraFrame() const { return Root() + "/camera/frame"; }
 std::string Keys::CameraControl() const { return Root() + "/camera/control"; }
+std::string Keys::CameraPreview() const { return Root() + "/camera/preview"; }
 std::string Keys::FlameObservation() const { return Root() + "/flame/observation"; }
 std::string Keys::LayerHeights(int layer) const {
   return Root() + std::string(kLayerChunk) + std::to_string(layer) + std::string(kHeightsChunk);

@@ -146,6 +146,7 @@ nlohmann::json Daemon::Status() const {
                                            : nlohmann::json()},
           {"genicam", genicam_ ? GenicamStatus(*genicam_) : nlohmann::json()},
           {"measurement", monitor_ ? monitor_->Stats() : nlohmann::json()},
+          {"previews", previews_.load()},
           {"camera_rate", camera_control_pub_ ? nlohmann::json{{"fps", camera_fps_},
                                                                {"idle_fps", camera_idle_fps_},
                                                                {"changes", camera_rate_changes_.load()}}
@@ -198,6 +199,10 @@ void Daemon::StartMeasurement() {
   monitor_ = std::make_unique<LayerMonitor>(bus_, keys_, cell, camera, options);
   if (kind == "twin") {
     const int width = cam.at("width").get<int>(), height = cam.at("height").get<int>();
+    // The live view and the recording keep a few frames: they read these previews, so the router does
+    // not hand the supervisor every 153.6 kB frame (issue 15: 34x -> ~40x on a 20-layer build).
+    preview_every_ = config_.raw.at("live").value("preview_every", 0);
+    if (preview_every_ > 0) preview_pub_ = bus_.DeclarePublisher(keys_.CameraPreview(), Delivery::kBestEffort);
     // One subscriber callback at a time (the bus's receive thread): the last index and time need no lock.
     frame_subscription_ = bus_.Subscribe(keys_.CameraFrame(), [this, width, height](const Sample& s) {
       FrameHeader h;
@@ -217,6 +222,8 @@ void Daemon::StartMeasurement() {
       last_frame_index_ = static_cast<std::int64_t>(h.frame_index);
       last_frame_ns_ = h.timestamp_ns;
       monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index));
+      if (preview_pub_ && preview_count_++ % preview_every_ == 0 && preview_pub_->Put(s.payload))
+        previews_.fetch_add(1, std::memory_order_relaxed);
     });
   } else if (kind == "files") {
     camera_source_ = OpenFolderSource(src.at("uri").get<std::string>(), src.at("fps").get<double>(), true,
@@ -330,6 +337,7 @@ void Daemon::Stop() {
   declarations_.clear();
   if (robot_state_pub_) robot_state_pub_->Undeclare();
   if (camera_control_pub_) camera_control_pub_->Undeclare();
+  if (preview_pub_) preview_pub_->Undeclare();
   if (stats_pub_) stats_pub_->Undeclare();
 }
 

@@ -28,6 +28,8 @@ ARCLOOP_PYBIND(keys) {
       .def_property_readonly("daemon_layer", &Keys::DaemonLayer, "arcloop/<cell>/daemon/layer (queryable)")
       .def_property_readonly("robot_state", &Keys::RobotState, "arcloop/<cell>/robot/state")
       .def_property_readonly("camera_frame", &Keys::CameraFrame, "arcloop/<cell>/camera/frame")
+      .def_property_readonly("camera_preview", &Keys::CameraPreview,
+                             "arcloop/<cell>/camera/preview (the daemon's every Nth frame: live view, recording)")
       .def_property_readonly("camera_control", &Keys::CameraControl,
                              "arcloop/<cell>/camera/control (the daemon's frame-rate request, JSON {\"fps\"})")
       .def_property_readonly("flame_observation", &Keys::FlameObservation, "arcloop/<cell>/flame/observation")

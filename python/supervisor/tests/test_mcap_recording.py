@@ -43,9 +43,14 @@ def test_recording_reads_back_with_its_channels_and_counts(watched_build):
     assert counts[TOPICS["layer"]] == complete == 3 and [m["layer"] for m in layers] == [0, 1, 2]
     # the events from the live session's start on (the plan's "start" event comes before the cell opens)
     assert 0 < counts[TOPICS["events"]] <= events
-    # decimation: every 30th frame the recorder saw (config default live.record_frame_every)
+    # decimation: the recorder sees the daemon's previews (every 3rd camera frame, live.preview_every) and
+    # keeps every 10th of them: every 30th camera frame (live.record_frame_every)
     seen = stats["record"]["frames_seen"]
-    assert counts[TOPICS["image"]] == stats["record"]["frames_sent"] == (seen + 29) // 30
+    assert counts[TOPICS["image"]] == stats["record"]["frames_sent"] == (seen + 9) // 10
+    with sqlite3.connect(f"file:{out / 'build.sqlite'}?mode=ro", uri=True) as c:
+        daemon_frames = json.loads(c.execute("SELECT value FROM meta WHERE key = 'daemon_stats'").fetchone()[0])
+    # one preview per 3 frames the daemon took; the ring of the live feed may drop a few under load
+    assert 0.8 * daemon_frames["frames_in"] / 3 <= seen <= daemon_frames["frames_in"] / 3 + 1
     assert counts[TOPICS["scene"]] >= 3 and counts[TOPICS["flame"]] > 100
 
 

@@ -31,6 +31,9 @@ class Keys {
   /// arcloop/<cell>/camera/control (publication by the daemon, JSON {"fps": frames/s}: the rate it asks
   /// of a camera on the bus, the twin's)
   std::string CameraControl() const;
+  /// arcloop/<cell>/camera/preview (publication by the daemon, frame message: every Nth camera frame it
+  /// took, live.preview_every; what the live view and the recording read)
+  std::string CameraPreview() const;
   std::string FlameObservation() const;  ///< arcloop/<cell>/flame/observation (publication, JSON)
   std::string LayerHeights(int layer) const;  ///< arcloop/<cell>/layer/<n>/heights (publication + queryable)
   std::string LayerHeightsAll() const;        ///< arcloop/<cell>/layer/*/heights (every layer's heights)

@@ -97,6 +97,13 @@ class Daemon {
   double camera_rate_now_{0.0};   ///< the rate last asked (0: none yet)
   std::atomic<long> camera_rate_changes_{0};
 
+  // The previews (live.preview_every > 0, a twin source): every Nth accepted frame, republished as it came
+  // (the frame callback's own counter; one callback at a time).
+  std::unique_ptr<Publisher> preview_pub_;
+  long preview_every_{0};
+  long preview_count_{0};
+  std::atomic<long> previews_{0};
+
   // Latest controller state: written by the state thread (try-lock: a busy slot skips one
   // packet rather than block), read by the telemetry thread.
   std::mutex latest_mu_;

@@ -230,6 +230,19 @@ class LiveConfig:
     record_frame_every: int = field(30, doc="Recording DIR/build.mcap: keep every Nth IR camera frame (30: one a "
                                     "second at 30 fps, about 80 kB each); 0: no frames.",
                                     min=0, max=100000)
+    preview_every: int = field(3, doc="camera.source.kind twin: the daemon republishes every Nth camera frame it "
+                               "takes on camera/preview, which the live view and the recording read (so the "
+                               "supervisor does not receive every 153.6 kB frame to keep a few; frame_every and "
+                               "record_frame_every still count camera frames, rounded to previews); 0: they "
+                               "read camera/frame, every frame.", min=0, max=1000)
+
+    def frames_per_message(self) -> int:
+        """Camera frames per frame the supervisor receives: preview_every, or 1 without previews."""
+        return self.preview_every if self.preview_every > 0 else 1
+
+    def every(self, frames: int) -> int:
+        """A keep-every-N of camera frames as a keep-every-N of the frames received (0 stays 0)."""
+        return 0 if frames == 0 else max(1, round(frames / self.frames_per_message()))
 
 
 @dataclass

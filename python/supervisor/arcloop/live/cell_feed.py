@@ -1,4 +1,5 @@
-"""The cell's Zenoh streams into the build observer: camera frames, flame observations, robot states.
+"""The cell's Zenoh streams into the build observer: camera frames (the daemon's previews, one in
+``live.preview_every``), flame observations, robot states.
 
 Each subscription has a ring buffer (``zenoh.handlers.RingChannel``: when it is full the oldest
 sample is dropped), drained by a thread of its own that decodes and hands the data to the observer
@@ -33,7 +34,8 @@ class FeedCounters:
 class CellFeed:
     """Zenoh subscriptions on ``keys``' camera/frame, flame/observation and robot/state into ``observer``."""
 
-    def __init__(self, session: Any, keys: Any, observer: Any, frames: bool = True, ring: int = 16) -> None:
+    def __init__(self, session: Any, keys: Any, observer: Any, frames: bool = True, ring: int = 16,
+                 frame_key: str | None = None) -> None:
         import zenoh
 
         self.observer = observer
@@ -43,7 +45,8 @@ class CellFeed:
         self._stop = threading.Event()
         streams: list[tuple[str, Callable[[Any], None], int]] = []
         if frames:
-            streams.append((keys.camera_frame, self._on_frame, ring))
+            # the daemon's previews (camera/preview) or every frame (camera/frame): the same message
+            streams.append((frame_key or keys.camera_frame, self._on_frame, ring))
         streams += [(keys.flame_observation, self._on_flame, 4 * ring), (keys.robot_state, self._on_state, ring)]
         for key, handle, size in streams:
             sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(size))

@@ -42,7 +42,8 @@ class LiveOptions:
         return LiveConfig(enabled=cfg.enabled if self.enabled is None else self.enabled,
                           host=cfg.host if self.host is None else self.host,
                           port=cfg.port if self.port is None else self.port,
-                          frame_every=cfg.frame_every, record_frame_every=cfg.record_frame_every)
+                          frame_every=cfg.frame_every, record_frame_every=cfg.record_frame_every,
+                          preview_every=cfg.preview_every)
 
 
 def recording_path(out: Path) -> Path:
@@ -153,7 +154,7 @@ class LiveSession:
             pub = FoxglovePublisher(ctx)
             sess._publishers["record"] = pub
             # deeper than the live queue: a recording should lose nothing a loaded host can catch up on
-            sess.queues["record"] = Queued(pub, "record", maxsize=1024, frame_every=s.record_frame_every)
+            sess.queues["record"] = Queued(pub, "record", maxsize=1024, frame_every=s.every(s.record_frame_every))
             sess._guard = SpaceGuard(out, sess._stop_recording)
         if s.enabled:
             ctx = foxglove.Context()
@@ -167,7 +168,7 @@ class LiveSession:
                 sess.url = f"ws://{s.host}:{sess.server.port}"
                 pub = FoxglovePublisher(ctx)
                 sess._publishers["live"] = pub
-                sess.queues["live"] = Queued(pub, "live", maxsize=64, frame_every=s.frame_every)
+                sess.queues["live"] = Queued(pub, "live", maxsize=64, frame_every=s.every(s.frame_every))
                 log.info("live view on %s (Foxglove: Open connection -> Foxglove WebSocket)", sess.url)
                 print(f"arcloop: live view on {sess.url} (Foxglove app: Open connection, Foxglove WebSocket)",
                       file=sys.stderr)
@@ -199,9 +200,11 @@ class LiveSession:
         return None if self.server is None else int(self.server.port)
 
     def attach(self, session: Any, keys: Any) -> CellFeed:
-        """Subscribes to the cell's streams (frames only when someone keeps them)."""
+        """Subscribes to the cell's streams (frames only when someone keeps them: the daemon's previews,
+        or every camera frame with ``live.preview_every`` 0)."""
         frames = "live" in self.queues or bool(self.settings.record_frame_every)
-        feed = CellFeed(session, keys, self.observer, frames=frames)
+        key = keys.camera_preview if self.settings.preview_every > 0 else keys.camera_frame
+        feed = CellFeed(session, keys, self.observer, frames=frames, frame_key=key)
         self._feeds.append(feed)
         return feed
 
