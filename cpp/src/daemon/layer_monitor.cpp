@@ -335,7 +335,7 @@ void LayerMonitor::FrameLoop() {
       continue;  // the same frame again, once the state stream has caught up
     }
     queue_.Release();
-    if (options_.publish_observations) publish_cv_.notify_all();
+    // No wake-up per frame: the publish thread takes the observations every 20 ms, in one message.
   }
 }
 
@@ -348,9 +348,12 @@ void LayerMonitor::PublishLoop() {
       publish_cv_.wait_for(lock, std::chrono::milliseconds(20));
     }
     const bool stopping = stop_.load();
-    // Observations at frame rate (best effort).
+    // The observations since the last pass (best effort), in one message: a JSON array, oldest first
+    // (one put per frame was a GIL round trip per frame here and a message per frame to decode in every
+    // subscriber, issue 15).
     std::uint64_t head = obs_head_.load(std::memory_order_relaxed);
     const std::uint64_t tail = obs_tail_.load(std::memory_order_acquire);
+    nlohmann::json batch = nlohmann::json::array();
     for (; head < tail; ++head) {
       const Observation& o = obs_ring_[head % obs_ring_.size()];
       nlohmann::json j = {
@@ -365,9 +368,10 @@ void LayerMonitor::PublishLoop() {
         j["quality_mm"] = o.quality;
         j["segment"] = o.segment;
       }
-      if (observation_pub_) observation_pub_->Put(j.dump());
+      batch.push_back(std::move(j));
     }
     obs_head_.store(head, std::memory_order_release);
+    if (observation_pub_ && !batch.empty()) observation_pub_->Put(batch.dump());
     // Finished layers (reliable).
     if (ActiveLayer* done = finished_.exchange(nullptr, std::memory_order_acq_rel)) {
       std::unique_ptr<ActiveLayer> layer(done);

@@ -173,8 +173,10 @@ class LayerMonitorTest : public ::testing::Test {
   std::vector<nlohmann::json> Observations() const {
     std::vector<nlohmann::json> out;
     for (const auto& p : bus_.Published(keys_.FlameObservation())) {
-      nlohmann::json o = nlohmann::json::parse(p.payload);
-      if (o.at("frame") != -1) out.push_back(std::move(o));
+      const nlohmann::json batch = nlohmann::json::parse(p.payload);  // an array, oldest first
+      EXPECT_TRUE(batch.is_array() && !batch.empty());
+      for (const auto& o : batch)
+        if (o.at("frame") != -1) out.push_back(o);
     }
     return out;
   }

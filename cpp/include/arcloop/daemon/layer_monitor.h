@@ -59,7 +59,7 @@ struct LayerMonitorOptions {
   int rotation_deg{0};              ///< clockwise rotation the camera source applied; undone before tracking
   int bit_depth{16};                ///< expected pixel depth (8 or 16); other frames are counted and skipped
   double timestamp_offset_s{0.0};   ///< added to a frame's time to get its exposure time (s, host clock)
-  bool publish_observations{true};  ///< flame/observation at frame rate
+  bool publish_observations{true};  ///< flame/observation: every frame's, a JSON array every 20 ms
   FlameTrackerOptions tracker;
   HeightEstimatorOptions height;
   SegmentAggregatorOptions aggregation;

@@ -92,8 +92,18 @@ class CellFeed:
         return msg
 
     def _on_flame(self, sample: Any) -> None:
-        msg = self._json(sample)
-        if msg is not None:
+        # the daemon's observations since its last message: a JSON array, oldest first
+        try:
+            batch = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            batch = None
+        if not isinstance(batch, list):
+            self.counters.malformed += 1
+            return
+        for msg in batch:
+            if not isinstance(msg, dict):
+                self.counters.malformed += 1
+                continue
             self.counters.flames += 1
             self.observer.flame(msg)
 
