@@ -37,9 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--missing-fraction-max", type=float, default=None, metavar="F",
                    help="pause when more of a layer's segments than F have no height (default: 0.25)")
     p.add_argument("--time-scale", type=float, default=20.0, help="twin: controller seconds per wall second")
-    p.add_argument("--dwell-speedup", type=float, default=20.0,
+    p.add_argument("--dwell-speedup", type=float, default=100.0,
                    help="twin: a dwell (a TIMER with the arc off: an interpass wait) runs this many times faster "
-                        "than --time-scale (default 20; 1: no faster)")
+                        "than --time-scale (default 100; 1: no faster)")
     p.add_argument("--fps", type=float, default=30.0, help="twin: camera frames per controller second")
     p.add_argument("--seed", type=int, default=0, help="twin: random seed")
     p.add_argument("--twin-renderer", choices=("auto", "core", "python"), default="auto",

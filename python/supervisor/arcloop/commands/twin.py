@@ -39,9 +39,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     r.add_argument("--state-to", default=None, metavar="HOST:PORT", help="where the UDP state stream goes")
     r.add_argument("--time-scale", type=float, default=20.0,
                    help="upper bound of controller seconds per wall second (default 20; the camera paces the clock)")
-    r.add_argument("--dwell-speedup", type=float, default=20.0,
+    r.add_argument("--dwell-speedup", type=float, default=100.0,
                    help="a dwell (a TIMER with the arc off: an interpass wait) runs this many times faster than "
-                        "--time-scale (default 20; 1: as fast as the rest)")
+                        "--time-scale (default 100; 1: as fast as the rest)")
     r.add_argument("--fps", type=float, default=30.0, help="camera frames per controller second (default 30)")
     r.add_argument("--renderer", choices=("auto", "core", "python"), default="auto",
                    help="what draws the camera's frames: the C++ core (auto: when built) or the NumPy reference")

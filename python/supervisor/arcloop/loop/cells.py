@@ -40,7 +40,7 @@ class TwinOptions:
 
     time_scale: float = 20.0     #: upper bound of controller seconds per wall second
     fps: float = 30.0            #: camera frames per controller second
-    dwell_speedup: float = 20.0  #: a dwell (TIMER, arc off: an interpass wait) runs this many times faster
+    dwell_speedup: float = 100.0  #: a dwell (TIMER, arc off: an interpass wait) runs this many times faster
     seed: int = 0                #: random seed of the plant and the camera
     faults: list[str] = field(default_factory=list)   #: KIND@LAYER faults to inject (arcloop.twin.faults)
     config: str | None = None    #: the twin's cell YAML (default config/cell.yaml; config/cells/twin_stock.yaml: HSES + GenICam)

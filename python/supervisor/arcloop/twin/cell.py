@@ -217,7 +217,7 @@ class _LayerRun:
 @dataclass
 class TwinSettings:
     time_scale: float = 20.0        # controller seconds per wall second
-    dwell_speedup: float = 20.0     # a dwell (TIMER, arc off) runs this many times faster than time_scale
+    dwell_speedup: float = 100.0    # a dwell (TIMER, arc off) runs this many times faster than time_scale
     fps: float = 30.0               # camera frames per controller second
     arc_offset_mm: float = 1.5      # the arc's bright centre above the surface (removed by calibration)
     seed: int = 0
