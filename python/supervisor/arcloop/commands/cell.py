@@ -233,7 +233,10 @@ def run(args: argparse.Namespace) -> int:
                                  load_process(CONFIG_DIR / "process" / "er4043_160ipm_hot.yaml"))
                 plan_path = Path(tmp) / "plan.npz"
                 plan.save(plan_path)
-                opts = TwinOptions(config=args.config if args.config != DEFAULT_CELL_CONFIG else None)
+                # The check measures the streams during a wait job: the dwell at the twin's usual pace (a
+                # faster dwell would end the job, and the stream, within the measurement).
+                opts = TwinOptions(config=args.config if args.config != DEFAULT_CELL_CONFIG else None,
+                                   dwell_speedup=1.0)
                 cell = open_cell("twin", Path(tmp) / "run", plan_path, None, opts)
             else:
                 cell = RealCell.join(args.cell)
