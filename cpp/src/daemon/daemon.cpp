@@ -200,7 +200,7 @@ void Daemon::StartMeasurement() {
   if (kind == "twin") {
     const int width = cam.at("width").get<int>(), height = cam.at("height").get<int>();
     // The live view and the recording keep a few frames: they read these previews, so the router does
-    // not hand the supervisor every 153.6 kB frame (issue 15: 34x -> ~40x on a 20-layer build).
+    // not hand the supervisor every 153.6 kB frame (issue 15: docs/benchmarks.md, 100x real time).
     preview_every_ = config_.raw.at("live").value("preview_every", 0);
     if (preview_every_ > 0) preview_pub_ = bus_.DeclarePublisher(keys_.CameraPreview(), Delivery::kBestEffort);
     // One subscriber callback at a time (the bus's receive thread): the last index and time need no lock.
