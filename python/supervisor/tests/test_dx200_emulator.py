@@ -46,6 +46,19 @@ def _run(c: Dx200Client, job: str, timeout_s: float = 30.0) -> None:
     c.wait_until(lambda s: not s.running, timeout_s=timeout_s, period_s=0.02)
 
 
+def _upload_and_run(emu: Dx200Emulator, written) -> list:
+    """Uploads a written job's files, runs its main job to the end: the segment events."""
+    segs: list = []
+    emu.on_segment(segs.append)
+    c = _client(emu)
+    for f, text in written.files.items():
+        c.upload_job(f, text)
+    with c:
+        c.svon(True)
+        _run(c, written.main, timeout_s=60)
+    return segs
+
+
 def test_real_jobs_execute_in_order_and_end_at_their_last_position(tmp_path):
     limits = load_machine_limits()
     with Dx200Emulator(time_scale=400.0, jobs_dir=tmp_path / "JOB") as emu:
@@ -457,14 +470,7 @@ def test_a_planned_bent_tube_layer_runs_with_the_plans_segment_lengths(tmp_path)
     pi, si = plan.traversal(layer)
     chords = np.linalg.norm(np.diff(plan.p_P[layer][pi], axis=0), axis=1)
     with Dx200Emulator(time_scale=50.0, jobs_dir=tmp_path / "JOB") as emu:
-        segs = []
-        emu.on_segment(segs.append)
-        c = _client(emu)
-        for f, text in written.files.items():
-            c.upload_job(f, text)
-        with c:
-            c.svon(True)
-            _run(c, written.main, timeout_s=60)
+        segs = _upload_and_run(emu, written)
     movl = [s for s in segs if s.kind == "end" and (s.job, s.line) in set(written.segment_lines)]
     assert [s.line for s in movl] == [line for _, line in written.segment_lines]
     v = np.array([s.speed for s in movl])
@@ -512,14 +518,7 @@ def test_motion_arc_time_counts_motion_and_arc_not_the_dwell(tmp_path, layer):
     lj, _ = layer
     written = write_layer_job(dataclasses.replace(lj, dwell_s=3.0))
     with Dx200Emulator(time_scale=200.0, jobs_dir=tmp_path / "JOB") as emu:
-        segs = []
-        emu.on_segment(segs.append)
-        c = _client(emu)
-        for f, text in written.files.items():
-            c.upload_job(f, text)
-        with c:
-            c.svon(True)
-            _run(c, written.main, timeout_s=60)
+        segs = _upload_and_run(emu, written)
         ends = [s for s in segs if s.kind == "end"]
         motion = sum(s.duration_s for s in ends if s.op != "TIMER")
         dwell = sum(s.duration_s for s in ends if s.op == "TIMER")
@@ -545,14 +544,7 @@ def _run_collecting(tmp_path: Path, written, dwell_time_scale: float | None) -> 
     try:
         with Dx200Emulator(time_scale=20.0, dwell_time_scale=dwell_time_scale, jobs_dir=tmp_path / "JOB",
                            state_to=("127.0.0.1", rx.port)) as emu:
-            segs: list = []
-            emu.on_segment(segs.append)
-            c = _client(emu)
-            for f, text in written.files.items():
-                c.upload_job(f, text)
-            with c:
-                c.svon(True)
-                _run(c, written.main, timeout_s=60)
+            segs = _upload_and_run(emu, written)
             motion_arc = emu.motion_arc_time
         time.sleep(0.1)
     finally:

@@ -81,26 +81,21 @@ class CellFeed:
         self.counters.frames += 1
         self.observer.frame(header, pixels)
 
-    def _json(self, sample: Any) -> dict | None:
+    def _json(self, sample: Any, kind: type = dict) -> Any:
+        """The sample's JSON if it is a ``kind``, else None (counted as malformed)."""
         try:
             msg = json.loads(sample.payload.to_bytes())
         except ValueError:
             msg = None
-        if not isinstance(msg, dict):
+        if not isinstance(msg, kind):
             self.counters.malformed += 1
             return None
         return msg
 
     def _on_flame(self, sample: Any) -> None:
         # the daemon's observations since its last message: a JSON array, oldest first
-        try:
-            batch = json.loads(sample.payload.to_bytes())
-        except ValueError:
-            batch = None
-        if not isinstance(batch, list):
-            self.counters.malformed += 1
-            return
-        for msg in batch:
+        batch = self._json(sample, list)
+        for msg in batch or []:
             if not isinstance(msg, dict):
                 self.counters.malformed += 1
                 continue
