@@ -50,6 +50,18 @@ def threads_cpu(pid: int) -> dict[int, tuple[str, float]]:
     return out
 
 
+def _twin_frames(db: Path) -> int | None:
+    """Frames the twin's camera sent (its last status in the build store), None if not recorded."""
+    import sqlite3
+
+    try:
+        with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as c:
+            row = c.execute("SELECT value FROM meta WHERE key = 'twin_status'").fetchone()
+        return int(json.loads(row[0])["frames_sent"]) if row else None
+    except (sqlite3.Error, ValueError, TypeError, KeyError):
+        return None
+
+
 def children(pid: int) -> list[int]:
     out: list[int] = []
     try:
@@ -140,6 +152,8 @@ def main() -> int:
             sim = float(json.loads(row[0])) if row else None
         except (sqlite3.Error, ValueError, TypeError):
             sim = None
+    loop_wall = rep.get("wall_s")   # the layer loop's wall time (what the speed-up divides by)
+    frames = _twin_frames(out / "build.sqlite") if a.threads else None
     print(f"build: rc {sup.returncode}, {res.get('layers')} layers, wall {wall:.1f} s, speed-up "
           f"{res.get('speedup_over_real_time')}, final {res.get('final_rmse_mm')} mm, max {res.get('max_rmse_mm')} mm")
     total = 0.0
@@ -153,6 +167,12 @@ def main() -> int:
                 names[tn] = names.get(tn, 0.0) + tc
             for tn, tc in sorted(names.items(), key=lambda kv: -kv[1])[:8]:
                 print(f"      {tn:18s} {tc:7.2f} CPU s")
+            # the busiest single thread (the twin's: its emulator clock, the serial path of every frame)
+            if per_thread.get(pid):
+                tn, tc = max(per_thread[pid].values(), key=lambda x: x[1])
+                share = f", {100 * tc / loop_wall:.0f} % of the {loop_wall:.1f} s layer loop" if loop_wall else ""
+                each = f", {tc / frames * 1e3:.2f} ms per frame of the {frames}" if frames and name == "twin" else ""
+                print(f"      busiest thread ({tn}): {tc:.2f} CPU s{share}{each}")
     print(f"  {'total':10s}          {total:7.2f} CPU s over {wall:.1f} s wall ({total / wall:.2f} cores)")
     if len(sup_at_twin) == 2:
         loop = sup_at_twin[1] - sup_at_twin[0]

@@ -113,6 +113,9 @@ class _Instants(_Camera):
     def after_step(self) -> None:
         pass
 
+    def after_job_horizon_s(self) -> float:
+        return 1.0 / FPS + 1e-3
+
 
 class _GateThread(_Camera):
     """The previous hand-off: the clock's gate waits on a condition until the camera thread took every

@@ -406,8 +406,8 @@ void PoseError(const Eigen::Isometry3d& X, const Eigen::Isometry3d& target, doub
 }
 
 // Gauss-Newton steps on an accurate pose error (quaternion log), which converge quadratically near a
-// solution; stops when not near one (the caller's solver failed or the seed is far) or when converged.
-// Returns the steps taken.
+// solution; stops when not near one (the caller's solver failed or the seed is far: returns -1) or when
+// converged. Returns the steps taken.
 int NewtonSteps(const KDL::Chain& chain, KDL::ChainJntToJacSolver& jac_solver, KDL::Jacobian& jac,
                 const Eigen::Isometry3d& X_B_target, KDL::JntArray& q, int max_steps) {
   int steps = 0;
@@ -417,7 +417,7 @@ int NewtonSteps(const KDL::Chain& chain, KDL::ChainJntToJacSolver& jac_solver, K
     e.head<3>() = X_B_target.translation() - X.translation();
     const Eigen::AngleAxisd aa(Eigen::Quaterniond(X_B_target.linear() * X.linear().transpose()));
     e.tail<3>() = aa.axis() * aa.angle();
-    if (!e.allFinite() || e.head<3>().norm() > 1.0 || e.tail<3>().norm() > 1e-2) break;  // not near
+    if (!e.allFinite() || e.head<3>().norm() > 1.0 || e.tail<3>().norm() > 1e-2) return -1;  // not near
     if (e.head<3>().norm() < 1e-11 && e.tail<3>().norm() < 1e-14) break;
     jac_solver.JntToJac(q, jac);
     q.data += jac.data.completeOrthogonalDecomposition().solve(e);
@@ -449,14 +449,16 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
     // needs no global solver: Newton from the seed, the LMA solver only when that does not reach it.
     q_out.data = q_seed;
     const int steps = NewtonSteps(chain, jac_solver, jac, X_B_target, q_out, 8);
-    const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
-    double pos, rot;
-    PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);
-    if (pos <= options.position_tolerance_mm && rot <= options.rotation_tolerance_rad &&
-        WithinLimits(model, m, q)) {
-      result.q = q;
-      result.info = IkInfo{IkStatus::kSolved, 1, steps, pos, rot};
-      return result;
+    if (steps >= 0) {
+      const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
+      double pos, rot;
+      PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);
+      if (pos <= options.position_tolerance_mm && rot <= options.rotation_tolerance_rad &&
+          WithinLimits(model, m, q)) {
+        result.q = q;
+        result.info = IkInfo{IkStatus::kSolved, 1, steps, pos, rot};
+        return result;
+      }
     }
   }
   Eigen::Matrix<double, 6, 1> L;

@@ -7,8 +7,11 @@ independent of the emulator's length function.
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import math
+import threading
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -18,6 +21,32 @@ from arcloop.util.paths import URDF_DIR
 
 RADIUS_MM = 25.0
 SEED_Q = np.array([0.1, 0.35, -0.15, 0.05, -0.9, 0.1])
+
+
+@contextlib.contextmanager
+def state_packets() -> Iterator[tuple[int, list[tuple[int, bool]]]]:
+    """A DX200 state-stream receiver on 127.0.0.1 (a free port): (its port, the (clock ms, running) of every
+    packet received while the block runs); its thread is stopped and its socket closed after."""
+    from arcloop.dx200.client import StateReceiver
+
+    rx = StateReceiver("127.0.0.1", 0)
+    packets: list[tuple[int, bool]] = []
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            s = rx.recv(0.05)
+            if s is not None:
+                packets.append((s.clock, s.running))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        yield rx.port, packets
+    finally:
+        stop.set()
+        reader.join(5.0)
+        rx.close()
 
 
 def cell_model() -> core.CellModel:

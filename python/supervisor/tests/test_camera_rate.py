@@ -63,8 +63,9 @@ def test_idle_rate_between_layers_and_the_full_rate_for_an_armed_layer(cell_file
             assert 1.0 in _wait_rate(sub, 1.0, 5.0), "no idle rate before any layer"
             get_json(client_session, keys.daemon_layer, payload=LAYER)
             assert _wait_rate(sub, 30.0, 3.0)[-1:] == [30.0], "no full rate for the armed layer"
-            # republished each second while the layer is armed: still the full rate
-            assert _wait_rate(sub, 1.0, 1.6) == [30.0]
+            # republished each second while the layer is armed: still the full rate (one or two in 1.6 s)
+            again = _wait_rate(sub, 1.0, 1.6)
+            assert again and set(again) == {30.0}, again
             port = get_json(client_session, keys.daemon_status)[0]["state_port"]
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
                 clock = 1000

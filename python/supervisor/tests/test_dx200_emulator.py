@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _dx200_layer import RADIUS_MM, cell_model, circular_layer, torch_pose
+from _dx200_layer import RADIUS_MM, cell_model, circular_layer, state_packets, torch_pose
 from arcloop.config.process import load_process
 from arcloop.dx200 import constants as dx
 from arcloop.dx200 import state as dx_state
@@ -379,15 +379,8 @@ def test_parent_job_calls_its_parts_in_order(tmp_path, layer):
     written = write_layer_job(lj, WriterConfig(max_lines=40))
     assert len(written.files) >= 4
     with Dx200Emulator(time_scale=50.0, jobs_dir=tmp_path / "JOB") as emu:
-        segs = []
-        emu.on_segment(segs.append)
-        c = _client(emu)
-        for f, text in written.files.items():
-            c.upload_job(f, text)
-        with c:
-            c.svon(True)
-            c.start(written.main)
-            c.wait_until(lambda s: not s.running, 60, 0.05)
+        segs = _upload_and_run(emu, written)
+        with _client(emu) as c:
             final = c.rposj()
     got = [(s.job, s.line) for s in segs if s.kind == "end" and (s.job, s.line) in set(written.segment_lines)]
     assert got == written.segment_lines
@@ -527,30 +520,15 @@ def test_motion_arc_time_counts_motion_and_arc_not_the_dwell(tmp_path, layer):
         assert emu.sim_time >= motion + dwell - 1e-6
 
 
-def _run_collecting(tmp_path: Path, written, dwell_time_scale: float | None) -> tuple[list, list[tuple[int, bool]]]:
-    """Runs ``written`` with the state stream on: (segment events, (clock ms, running) per packet)."""
-    rx = StateReceiver("127.0.0.1", 0)
-    packets: list[tuple[int, bool]] = []
-    stop = threading.Event()
-
-    def read() -> None:
-        while not stop.is_set():
-            s = rx.recv(0.05)
-            if s is not None:
-                packets.append((s.clock, s.running))
-
-    reader = threading.Thread(target=read, daemon=True)
-    reader.start()
-    try:
+def _run_collecting(tmp_path: Path, written, dwell_time_scale: float | None) -> tuple[list, list[tuple[int, bool]], float]:
+    """Runs ``written`` with the state stream on: (segment events, (clock ms, running) per packet, the
+    motion-and-arc time)."""
+    with state_packets() as (port, packets):
         with Dx200Emulator(time_scale=20.0, dwell_time_scale=dwell_time_scale, jobs_dir=tmp_path / "JOB",
-                           state_to=("127.0.0.1", rx.port)) as emu:
+                           state_to=("127.0.0.1", port)) as emu:
             segs = _upload_and_run(emu, written)
             motion_arc = emu.motion_arc_time
         time.sleep(0.1)
-    finally:
-        stop.set()
-        reader.join(2.0)
-        rx.close()
     return [s for s in segs if s.kind == "end"], packets, motion_arc
 
 

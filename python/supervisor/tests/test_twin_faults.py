@@ -5,13 +5,13 @@ emulator, driven over the DX200 protocols on 127.0.0.1; the camera and twin/stat
 ``arcloop twin run`` CLI is run as a process."""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import select
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -20,7 +20,8 @@ import yaml
 
 from arcloop.config.cell import load_cell_config
 from arcloop.config.process import load_process
-from arcloop.dx200.client import Dx200Client, JobRejected, StateReceiver
+from _dx200_layer import state_packets
+from arcloop.dx200.client import Dx200Client, JobRejected
 from arcloop.inform import WriterConfig, layer_job_from_plan, parse_job, write_layer_job
 from arcloop.plan import planner
 from arcloop.twin.cell import TwinCell, TwinSettings, welding_lines
@@ -121,20 +122,11 @@ def _end_line(written) -> int:
 def test_a_fault_fires_once_when_its_layers_weld_job_starts_its_middle_move(tmp_path, plan, jobs, kind):
     record = tmp_path / "twin_faults_fired.json"
     cfg = load_cell_config(REPO / "config/cell.yaml")
-    rx = StateReceiver("127.0.0.1", 0) if kind == "state-loss" else None
-    packets: list[tuple[int, bool]] = []
-    stop_rx = threading.Event()
-    if rx is not None:
-        def receive():
-            while not stop_rx.is_set():
-                s = rx.recv(0.05)
-                if s is not None:
-                    packets.append((s.clock, s.running))
-        rx_t = threading.Thread(target=receive, daemon=True)
-        rx_t.start()
+    rx_stack = contextlib.ExitStack()
+    port, packets = rx_stack.enter_context(state_packets()) if kind == "state-loss" else (None, [])
     z = _Zenoh(cfg.cell) if kind == "camera-loss" else None
     cell = TwinCell(cfg, plan, default_plant_params(), z.a if z else None,
-                    ("127.0.0.1", rx.port) if rx else None, TwinSettings(time_scale=60.0),
+                    ("127.0.0.1", port) if port else None, TwinSettings(time_scale=60.0),
                     faults=[Fault(kind, LAYER), Fault("alarm", 50)], fault_record=record)
     w, other = jobs[LAYER], jobs[LAYER + 1]
     lines = welding_lines(parse_job(w.files[w.main + ".JBI"]), plan.n_segments)
@@ -199,10 +191,7 @@ def test_a_fault_fires_once_when_its_layers_weld_job_starts_its_middle_move(tmp_
         cell.stop() if z else cell.emu.stop()
         if z:
             z.close()
-        if rx is not None:
-            stop_rx.set()
-            rx_t.join(5)
-            rx.close()
+        rx_stack.close()
     # a second twin on the same record (a resumed build): the fault is not armed again
     again = TwinCell(cfg, plan, default_plant_params(), None, None, TwinSettings(time_scale=100.0),
                      faults=[Fault(kind, LAYER)], fault_record=record)

@@ -236,13 +236,10 @@ class LiveConfig:
                                "record_frame_every still count camera frames, rounded to previews); 0: they "
                                "read camera/frame, every frame.", min=0, max=1000)
 
-    def frames_per_message(self) -> int:
-        """Camera frames per frame the supervisor receives: preview_every, or 1 without previews."""
-        return self.preview_every if self.preview_every > 0 else 1
-
     def every(self, frames: int) -> int:
-        """A keep-every-N of camera frames as a keep-every-N of the frames received (0 stays 0)."""
-        return 0 if frames == 0 else max(1, round(frames / self.frames_per_message()))
+        """A keep-every-N of camera frames as a keep-every-N of the frames the supervisor receives (the
+        previews, or every frame without them); 0 stays 0."""
+        return 0 if frames == 0 else max(1, round(frames / max(1, self.preview_every)))
 
 
 @dataclass

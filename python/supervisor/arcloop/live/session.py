@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,11 +39,9 @@ class LiveOptions:
     record: bool = True
 
     def resolve(self, cfg: LiveConfig) -> LiveConfig:
-        return LiveConfig(enabled=cfg.enabled if self.enabled is None else self.enabled,
-                          host=cfg.host if self.host is None else self.host,
-                          port=cfg.port if self.port is None else self.port,
-                          frame_every=cfg.frame_every, record_frame_every=cfg.record_frame_every,
-                          preview_every=cfg.preview_every)
+        # the config's section with the overrides given (every other key as it is)
+        given = {k: v for k, v in (("enabled", self.enabled), ("host", self.host), ("port", self.port)) if v is not None}
+        return replace(cfg, **given)
 
 
 def recording_path(out: Path) -> Path:

@@ -729,6 +729,9 @@ class TwinCell:
         with self._frame_lock:
             self._flush()
 
+    def after_job_horizon_s(self) -> float:
+        return 1.0 / self.s.fps + 1e-3    # one period at the camera's fastest rate
+
     def _flush(self) -> None:
         """Publishes the frames taken and not yet published (under the frame lock)."""
         pending, self._pending = self._pending, []

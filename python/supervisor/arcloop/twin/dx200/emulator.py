@@ -158,11 +158,6 @@ class Dx200Emulator:
         return {"paced_running_s": self._clock.paced_running_s, "paced_idle_s": self._clock.paced_idle_s}
 
     @property
-    def dwell_time_scale(self) -> float:
-        """Controller seconds per wall second during a dwell (a TIMER with the arc off)."""
-        return self._clock.dwell_time_scale
-
-    @property
     def motion_arc_time(self) -> float:
         """Controller time (s) with a motion step under way or the arc on (dwell and idle time not counted)."""
         return self._state.motion_arc_s

@@ -28,7 +28,6 @@ import time
 from typing import Callable, Protocol
 
 from arcloop.dx200 import constants as dx
-from arcloop.dx200 import state as dx_state
 from arcloop.twin.dx200.controller import ControllerState
 from arcloop.twin.dx200.events import Listeners, ProgressSample
 from arcloop.twin.dx200.interpreter import JobInterpreter
@@ -37,10 +36,6 @@ from arcloop.twin.dx200.state_packet import PacketEncoder
 log = logging.getLogger("arcloop.twin.dx200.state_stream")
 
 TICK_S = 1.0 / dx.STATE_RATE_HZ
-#: the frame after a job is taken only this soon after the job's stop (s of controller time): a frame
-#: period at the camera's full rate (33 ms at 30 Hz); a camera at a slow rate between layers (1 s) would
-#: otherwise move the controller on by up to its period after every job, and the part would cool by it
-AFTER_JOB_MAX_S = 0.1
 
 
 class Instants(Protocol):
@@ -60,6 +55,13 @@ class Instants(Protocol):
     def after_step(self) -> None:
         """The step's state packet has gone out: what was taken at its instants may go out too (a camera's
         frame reaches the daemon after the joint states of its time, as on a cell). May block."""
+        ...
+
+    def after_job_horizon_s(self) -> float:
+        """How far past a job's stop (controller s) the instant after it may lie and still be taken: a
+        camera's frame period at its full rate, plus 1 ms. A camera slowed between
+        layers has its next frame further away: none is taken then (no layer is armed, nothing waits for
+        it), so the controller never moves on by a slow camera's period after a job."""
         ...
 
 
@@ -82,7 +84,7 @@ class StateClock:
         #: controller seconds per wall second while the controller only counts a TIMER down with the arc
         #: off (a dwell: nothing moves, nothing welds; the twin: an interpass wait need not cost its wall
         #: time); the steps are longer by as much, so the packets keep to max_packet_rate_hz
-        self.dwell_time_scale = max(time_scale, float(dwell_time_scale or time_scale))
+        self.dwell_time_scale = float(dwell_time_scale or time_scale)   # >= time_scale (the emulator checks)
         self._dwell_ticks = max(1, math.ceil(dx.STATE_RATE_HZ * self.dwell_time_scale / max_packet_rate_hz))
         #: optional ``gate(t)``: called before controller time advances to t; it may block (a listener may
         #: hold the clock until it has caught up: the emulator then runs as fast as its slowest part,
@@ -150,9 +152,8 @@ class StateClock:
         stop (its clock word is in ms), and takes them there. Without it the twin's camera would go dark
         with the controller and the daemon would wait its quiet grace time (0.25 s of wall time) for the
         layer's last frames each layer; a real camera's next frame ends that wait. The controller moves on
-        by about one frame period of its time, the same whatever the host's speed, and not at all when
-        the camera's next instant is more than AFTER_JOB_MAX_S away (a camera at its slow rate between
-        layers: no layer is armed, nothing waits for that frame)."""
+        by about one frame period of its time, the same whatever the host's speed, and not at all past the
+        camera's :meth:`Instants.after_job_horizon_s`."""
         inst = self.instants
         if inst is None or self._stopping:
             return
@@ -160,10 +161,11 @@ class StateClock:
             if self.s.running:
                 return             # started again meanwhile: the instants come with the job's time
             last = self.s.sim_time   # the time of the packet that showed the stop
+        horizon = inst.after_job_horizon_s()
         while inst is not None and not self._stopping:
             t = inst.next_instant()
-            if t > last + AFTER_JOB_MAX_S:
-                return             # a camera at a slow rate (no layer armed: nobody waits for its frame)
+            if t > last + horizon:
+                return             # a camera slowed between layers: no layer armed, nobody waits for it
             with self._lock:
                 if self.s.running:
                     return
