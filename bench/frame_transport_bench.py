@@ -89,17 +89,6 @@ def _shm_segments() -> int:
         return -1
 
 
-def _die_with_parent() -> None:
-    """A child ends with its parent, however the parent ends (PR_SET_PDEATHSIG)."""
-    try:
-        import ctypes
-        import signal
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass
-
-
 def _say(*parts) -> None:
     print(*parts, flush=True)
 
@@ -373,8 +362,10 @@ def main() -> int:
     ap.add_argument("--port", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--keys", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    if a.role is not None:
-        _die_with_parent()
+    if a.role is not None:   # a child ends with its parent, however the parent ends
+        from arcloop.daemon.process import die_with_parent
+
+        die_with_parent()
     if a.role == "sub":
         child_sub(a)
         return 0

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from arcloop.experiments.controllers import PARTS
+
 #: name -> (controller, ArcloopGains overrides, interpass wait (s) or None for the default)
 ROWS: dict[str, tuple[str, dict[str, Any], float | None]] = {
     "lab": ("lab", {}, None),
@@ -35,7 +37,6 @@ ROWS: dict[str, tuple[str, dict[str, Any], float | None]] = {
     "previous_default": ("arcloop", {"seam_bias_start_mm": 0.0, "seam_bias_stop_mm": 0.0, "error_gain": 1.0,
                                      "beta": 0.03, "ilc_gain": 0.15}, None),
 }
-PARTS = ("bent_tube_45", "bent_tube_45_lab_seam", "bent_tube_90")
 
 
 def cell(row: str, part: str, model: str, seeds: list[int]) -> str:

@@ -220,6 +220,19 @@ def test_a_case_summary_says_how_the_last_20_layers_sit_against_the_goal():
     assert "true_last20_median_mm" not in ControllerCase("lab", "bent_tube_45", "cold", true_rmse_mm=t[:39]).summary()
 
 
+def test_the_seeds_median_keeps_the_rms_figures_always_and_the_margins_where_a_seed_has_them():
+    from arcloop.commands.experiment_controllers import _median_entry
+
+    a = {"true_final_rmse_mm": 0.2, "true_max_rmse_mm": 0.5, "final_rmse_mm": 0.4, "max_rmse_mm": None,
+         "true_last20_median_mm": 0.25, "standoff_events": 0, "completed_layers": 107, "planned_layers": 107}
+    b = {**a, "true_final_rmse_mm": 0.3, "true_last20_median_mm": None, "standoff_events": 1,
+         "completed_layers": 60}
+    m = _median_entry([a, b])
+    assert m["true_final_rmse_mm"] == pytest.approx(0.25) and m["max_rmse_mm"] is None
+    assert m["true_last20_median_mm"] == pytest.approx(0.25) and "true_share_over_goal_after_20" not in m
+    assert (m["standoff_events"], m["completed_layers"], m["seeds"]) == (1, 60, [a, b])
+
+
 def test_short_in_process_experiment_writes_the_summary(tmp_path, capsys):
     from arcloop.cli import main
 

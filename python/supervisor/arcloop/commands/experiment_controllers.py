@@ -45,13 +45,14 @@ def _list(text: str, allowed: tuple[str, ...], what: str) -> list[str]:
 
 def _median_entry(entries: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for k in ("true_final_rmse_mm", "true_max_rmse_mm", "final_rmse_mm", "max_rmse_mm"):
+    # the RMS figures always (None when no seed has one); the last-20-layer margins only for builds of 40
+    # layers or more, as ControllerCase.summary writes them
+    for k, always in (("true_final_rmse_mm", True), ("true_max_rmse_mm", True), ("final_rmse_mm", True),
+                      ("max_rmse_mm", True), ("true_last20_median_mm", False),
+                      ("true_share_over_goal_after_20", False)):
         vals = [e[k] for e in entries if e.get(k) is not None]
-        out[k] = float(np.median(vals)) if vals else None
-    for k in ("true_last20_median_mm", "true_share_over_goal_after_20"):   # builds of 40 layers or more
-        vals = [e[k] for e in entries if e.get(k) is not None]
-        if vals:
-            out[k] = float(np.median(vals))
+        if vals or always:
+            out[k] = float(np.median(vals)) if vals else None
     out["standoff_events"] = max(e["standoff_events"] for e in entries)
     out["completed_layers"] = min(e["completed_layers"] for e in entries)
     out["planned_layers"] = max(e["planned_layers"] for e in entries)
