@@ -78,22 +78,30 @@ std::size_t FrameMessageSize(const cv::Mat& pixels) {
   return kFrameHeaderSize + static_cast<std::size_t>(pixels.cols) * pixels.rows * pixels.elemSize();
 }
 
-void EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels, char* p, std::size_t size) {
-  ARCLOOP_THROW_UNLESS(size == FrameMessageSize(pixels), "EncodeFrameMessage: buffer of ", size,
-                       " bytes, the message needs ", FrameMessageSize(pixels));
-  const std::size_t row = static_cast<std::size_t>(pixels.cols) * pixels.elemSize();
+void WriteFrameHeader(const FrameHeader& header, char* p) {
   std::memcpy(p, kFrameMagic, 4);
   Write<std::uint16_t>(p + 4, kFrameVersion);
   Write<std::uint16_t>(p + 6, static_cast<std::uint16_t>(kFrameHeaderSize));
-  Write<std::uint16_t>(p + 8, static_cast<std::uint16_t>(pixels.cols));
-  Write<std::uint16_t>(p + 10, static_cast<std::uint16_t>(pixels.rows));
-  Write<std::uint8_t>(p + 12, pixels.type() == CV_16UC1 ? kFrameDtypeUint16 : kFrameDtypeUint8);
+  Write<std::uint16_t>(p + 8, header.width);
+  Write<std::uint16_t>(p + 10, header.height);
+  Write<std::uint8_t>(p + 12, header.dtype);
   Write<std::uint8_t>(p + 13, header.flags);
   Write<std::uint16_t>(p + 14, 0);
   Write<std::int64_t>(p + 16, header.timestamp_ns);
   Write<std::uint64_t>(p + 24, header.frame_index);
   Write<std::int32_t>(p + 32, header.job_line);
   Write<std::int32_t>(p + 36, header.layer);
+}
+
+void EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels, char* p, std::size_t size) {
+  ARCLOOP_THROW_UNLESS(size == FrameMessageSize(pixels), "EncodeFrameMessage: buffer of ", size,
+                       " bytes, the message needs ", FrameMessageSize(pixels));
+  const std::size_t row = static_cast<std::size_t>(pixels.cols) * pixels.elemSize();
+  FrameHeader h = header;
+  h.width = static_cast<std::uint16_t>(pixels.cols);
+  h.height = static_cast<std::uint16_t>(pixels.rows);
+  h.dtype = pixels.type() == CV_16UC1 ? kFrameDtypeUint16 : kFrameDtypeUint8;
+  WriteFrameHeader(h, p);
   if (pixels.isContinuous()) {
     std::memcpy(p + kFrameHeaderSize, pixels.data, row * pixels.rows);
   } else {

@@ -15,17 +15,36 @@ IrRasterizer::IrRasterizer(int width, int height) : width_(width), height_(heigh
   du2_.assign(static_cast<std::size_t>(width), 0.0);
 }
 
-void IrRasterizer::Draw(const IrBlob& b) {
-  if (!std::isfinite(b.u0) || !std::isfinite(b.v0) || std::abs(b.u0) > 1e6 || std::abs(b.v0) > 1e6) return;
+namespace {
+
+// np.clip(x, 0, hi).astype(uint16): clip in float32, then truncate toward zero (NaN -> 0)
+inline std::uint16_t ClipCount(float x, float hi) {
+  const float c = x > hi ? hi : (x > 0.0f ? x : 0.0f);
+  return static_cast<std::uint16_t>(c);
+}
+
+}  // namespace
+
+bool IrRasterizer::Patch(const IrBlob& b, IrPatch* p) const {
+  if (!std::isfinite(b.u0) || !std::isfinite(b.v0) || std::abs(b.u0) > 1e6 || std::abs(b.v0) > 1e6) return false;
   const bool halo = b.halo != 0.0;
   // the reference: rad = int(max(su, sv) * reach + (r0 * 6 if halo else 0)) + 2; int() truncates to 0
   const double span = std::max(b.sigma_u, b.sigma_v) * b.reach + (halo ? b.halo_radius * 6.0 : 0.0);
-  if (!(span >= 0.0) || span > 1e6) return;
+  if (!(span >= 0.0) || span > 1e6) return false;
   const int rad = static_cast<int>(span) + 2;
   const int iu = static_cast<int>(b.u0), iv = static_cast<int>(b.v0);
-  const int ul = std::max(iu - rad, 0), ur = std::min(iu + rad + 1, width_);
-  const int vl = std::max(iv - rad, 0), vr = std::min(iv + rad + 1, height_);
-  if (ul >= ur || vl >= vr) return;
+  p->u_begin = std::max(iu - rad, 0);
+  p->u_end = std::min(iu + rad + 1, width_);
+  p->v_begin = std::max(iv - rad, 0);
+  p->v_end = std::min(iv + rad + 1, height_);
+  return p->u_begin < p->u_end && p->v_begin < p->v_end;
+}
+
+void IrRasterizer::Draw(const IrBlob& b) {
+  IrPatch patch;
+  if (!Patch(b, &patch)) return;
+  const bool halo = b.halo != 0.0;
+  const int ul = patch.u_begin, ur = patch.u_end, vl = patch.v_begin, vr = patch.v_end;
   // The reference's patch is float64 (its centres are NumPy float64 scalars, which promote the float32
   // pixel grids), added into the float32 frame: frame = float32(double(frame) + patch). The Gaussian is
   // separable, exp(-(qu + qv)/2) = exp(-qu/2) exp(-qv/2): one exp per row and per column instead of per
@@ -62,12 +81,53 @@ IrRasterStatus IrRasterizer::Render(const float* background, std::size_t backgro
     return IrRasterStatus::kBadSize;
   std::copy(background, background + background_size, frame_.begin());
   for (std::size_t k = 0; k < n_blobs; ++k) Draw(blobs[k]);
-  // np.clip(img, 0, saturation).astype(uint16): clip in float32, then truncate toward zero
   const float hi = static_cast<float>(saturation);
-  for (std::size_t i = 0; i < frame_.size(); ++i) {
-    const float x = frame_[i];
-    const float c = x > hi ? hi : (x > 0.0f ? x : 0.0f);   // NaN -> 0
-    out[i] = static_cast<std::uint16_t>(c);
+  for (std::size_t i = 0; i < frame_.size(); ++i) out[i] = ClipCount(frame_[i], hi);
+  return IrRasterStatus::kOk;
+}
+
+void IrRasterizer::SetBackgrounds(const float* frames, std::size_t size, std::size_t n_frames, double saturation) {
+  const std::size_t n = frame_.size();
+  ARCLOOP_THROW_UNLESS(n_frames >= 1 && size == n_frames * n && frames != nullptr, "IrRasterizer: ", n_frames,
+                       " backgrounds of ", width_, "x", height_, " need ", n_frames * n, " values, got ", size);
+  ARCLOOP_THROW_UNLESS(saturation > 0.0 && saturation <= 65535.0, "IrRasterizer: saturation ", saturation,
+                       " outside (0, 65535]");
+  backgrounds_.assign(frames, frames + size);
+  saturation_ = static_cast<float>(saturation);
+  clipped_.resize(size);
+  for (std::size_t i = 0; i < size; ++i) clipped_[i] = ClipCount(backgrounds_[i], saturation_);
+  n_backgrounds_ = n_frames;
+}
+
+IrRasterStatus IrRasterizer::RenderOn(std::size_t background, const IrBlob* blobs, std::size_t n_blobs,
+                                      std::uint16_t* out, std::size_t out_size) {
+  const std::size_t n = frame_.size();
+  if (out_size != n || out == nullptr) return IrRasterStatus::kBadSize;
+  if (background >= n_backgrounds_) return IrRasterStatus::kNoBackground;
+  const float* bg = backgrounds_.data() + background * n;
+  std::copy(clipped_.data() + background * n, clipped_.data() + (background + 1) * n, out);
+  // Every pixel outside all patches is the clipped background already; inside the rectangle that holds
+  // them all, the frame is drawn as Render draws it (background, then the blobs in order, then clip).
+  IrPatch box{width_, 0, height_, 0};
+  for (std::size_t k = 0; k < n_blobs; ++k) {
+    IrPatch p;
+    if (!Patch(blobs[k], &p)) continue;
+    box.u_begin = std::min(box.u_begin, p.u_begin);
+    box.u_end = std::max(box.u_end, p.u_end);
+    box.v_begin = std::min(box.v_begin, p.v_begin);
+    box.v_end = std::max(box.v_end, p.v_end);
+  }
+  if (box.u_begin >= box.u_end || box.v_begin >= box.v_end) return IrRasterStatus::kOk;
+  const auto w = static_cast<std::size_t>(width_);
+  const auto span = static_cast<std::size_t>(box.u_end - box.u_begin);
+  for (int v = box.v_begin; v < box.v_end; ++v) {
+    const std::size_t at = static_cast<std::size_t>(v) * w + static_cast<std::size_t>(box.u_begin);
+    std::copy(bg + at, bg + at + span, frame_.data() + at);
+  }
+  for (std::size_t k = 0; k < n_blobs; ++k) Draw(blobs[k]);
+  for (int v = box.v_begin; v < box.v_end; ++v) {
+    const std::size_t at = static_cast<std::size_t>(v) * w + static_cast<std::size_t>(box.u_begin);
+    for (std::size_t i = at; i < at + span; ++i) out[i] = ClipCount(frame_[i], saturation_);
   }
   return IrRasterStatus::kOk;
 }

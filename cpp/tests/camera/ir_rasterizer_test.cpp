@@ -55,5 +55,46 @@ TEST(IrRasterizer, WrongSizesAreReportedNotThrown) {
   EXPECT_THROW(IrRasterizer(10, 5000), InvalidArgument);
 }
 
+TEST(IrRasterizer, RenderOnAHeldBackgroundIsRenderToTheBit) {
+  // held backgrounds, blobs drawn only in their box: the same pixels as drawing the whole frame, for
+  // blobs that overlap, reach the edges, saturate, and none at all; the background's own clip too
+  IrRasterizer a(kW, kH), b(kW, kH);
+  std::vector<float> stack(3 * kW * kH);
+  for (std::size_t i = 0; i < stack.size(); ++i) stack[i] = static_cast<float>(900.0 + 37.3 * std::sin(0.7 * i));
+  stack[5] = -3.0f;                 // clipped to 0
+  stack[kW * kH + 7] = 70000.5f;    // clipped to the saturation
+  const double sat = 60000.0;
+  b.SetBackgrounds(stack.data(), stack.size(), 3, sat);
+  ASSERT_EQ(b.background_count(), 3u);
+  const std::vector<std::vector<IrBlob>> frames = {
+      {},
+      {{30.3, 20.6, 20000.0, 2.2, 3.0, 2500.0, 5.0, 4.0}, {33.0, 26.0, 600.0, 18.0, 10.0, 0.0, 1.0, 3.0}},
+      {{0.2, 47.9, 90000.0, 1.0, 1.0, 0.0, 1.0, 3.0}, {63.0, 0.0, 4000.0, 0.5, 0.7, 0.0, 1.0, 3.0},
+       {NAN, 1.0, 1e4, 1.0, 1.0, 0.0, 1.0, 3.0}, {-400.0, 3.0, 1e4, 1.0, 1.0, 0.0, 1.0, 3.0}}};
+  std::vector<std::uint16_t> want(kW * kH), got(kW * kH);
+  for (std::size_t bg = 0; bg < 3; ++bg) {
+    for (const auto& blobs : frames) {
+      ASSERT_EQ(a.Render(stack.data() + bg * kW * kH, kW * kH, blobs.data(), blobs.size(), sat, want.data(),
+                         want.size()),
+                IrRasterStatus::kOk);
+      // the work frame of the last call is stale outside the new box: drawn twice to catch a leak
+      for (int twice = 0; twice < 2; ++twice) {
+        ASSERT_EQ(b.RenderOn(bg, blobs.data(), blobs.size(), got.data(), got.size()), IrRasterStatus::kOk);
+        ASSERT_EQ(got, want) << "background " << bg << ", " << blobs.size() << " blobs";
+      }
+    }
+  }
+  ASSERT_EQ(b.RenderOn(0, nullptr, 0, got.data(), got.size()), IrRasterStatus::kOk);
+  EXPECT_EQ(got[5], 0);
+  ASSERT_EQ(b.RenderOn(1, nullptr, 0, got.data(), got.size()), IrRasterStatus::kOk);
+  EXPECT_EQ(got[7], 60000);
+  EXPECT_EQ(b.RenderOn(3, nullptr, 0, got.data(), got.size()), IrRasterStatus::kNoBackground);
+  EXPECT_EQ(b.RenderOn(0, nullptr, 0, got.data(), got.size() - 1), IrRasterStatus::kBadSize);
+  EXPECT_EQ(IrRasterizer(kW, kH).RenderOn(0, nullptr, 0, got.data(), got.size()), IrRasterStatus::kNoBackground);
+  EXPECT_THROW(b.SetBackgrounds(stack.data(), stack.size() - 1, 3, sat), InvalidArgument);
+  EXPECT_THROW(b.SetBackgrounds(stack.data(), 0, 0, sat), InvalidArgument);
+  EXPECT_THROW(b.SetBackgrounds(stack.data(), stack.size(), 3, 0.0), InvalidArgument);
+}
+
 }  // namespace
 }  // namespace arcloop

@@ -72,6 +72,29 @@ def test_the_core_rasterizer_draws_the_numpy_reference_frames():
     assert got[239, 319] == 65535 and got[80, 100] > 30000
 
 
+def test_the_core_draws_into_the_frame_message():
+    """The core's frame is drawn straight into its message: the message is the shared encoder's of the
+    same pixels and header (what the reference renderer's frame encodes to), the pixels a read-only view."""
+    cfg = RendererConfig(spatter_per_frame=2.0)
+    fast, ref = Renderer(cfg, seed=11, backend="core"), Renderer(cfg, seed=11, backend="python")
+    rng = np.random.default_rng(3)
+    for k in range(12):
+        sc = scene_at(rng, 1_000_000 + k * 33_000_000, arc_on=k % 5 != 0)
+        a, b = fast.render(sc), ref.render(sc)
+        assert a.encoded is not None and b.encoded is None
+        assert not a.pixels.flags.writeable
+        assert a.message() == frames.encode_frame(a.pixels, a.t_ns, a.index, a.job_line, a.layer, a.flags)
+        header, px = frames.decode_frame(a.message())
+        hb, pb = frames.decode_frame(b.message())
+        assert (header.timestamp_ns, header.frame_index, header.job_line, header.layer, header.flags) == \
+            (hb.timestamp_ns, hb.frame_index, hb.job_line, hb.layer, hb.flags)
+        assert np.abs(px.astype(np.int32) - pb.astype(np.int32)).max() <= 1
+    with pytest.raises(ValueError, match="background 32: 32 held"):
+        fast._raster.render_message(32, np.zeros((0, 8)), 0, 0)
+    with pytest.raises(ValueError, match="backgrounds: expected an \\(N, 240, 320\\)"):
+        fast._raster.set_backgrounds(np.zeros((240, 320), np.float32))
+
+
 def test_renderer_backend_errors():
     with pytest.raises(ValueError, match="backend must be one of"):
         Renderer(backend="gpu")

@@ -57,6 +57,10 @@ std::string EncodeFrameMessage(const FrameHeader& header, const cv::Mat& pixels)
 /// CV_16UC1 or CV_8UC1 with 1..65535 rows and columns (what EncodeFrameMessage accepts).
 std::size_t FrameMessageSize(const cv::Mat& pixels);
 
+/// Real time: writes the kFrameHeaderSize header bytes of `header` (its width, height, dtype and flags as
+/// given; version and header size the current ones) at `out`; the caller writes the pixels after it.
+void WriteFrameHeader(const FrameHeader& header, char* out);
+
 /// EncodeFrameMessage into a buffer the caller owns (no allocation), for callers that would
 /// otherwise copy the string once more (the Python binding writes straight into a bytes object).
 /// `size` must be FrameMessageSize(pixels); throws InvalidArgument otherwise.

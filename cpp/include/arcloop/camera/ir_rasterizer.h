@@ -32,7 +32,12 @@ struct IrBlob {
 };
 
 // Status of one frame (the per-frame path reports, never throws).
-enum class IrRasterStatus { kOk, kBadSize };
+enum class IrRasterStatus { kOk, kBadSize, kNoBackground };
+
+// The pixel rectangle [u_begin, u_end) x [v_begin, v_end) a blob's patch covers on the frame.
+struct IrPatch {
+  int u_begin = 0, u_end = 0, v_begin = 0, v_end = 0;
+};
 
 // Holds the float32 work frame: sized once at construction, no allocation per frame.
 // Copyable and movable (a plain value); one instance per camera thread (not thread-safe).
@@ -51,6 +56,22 @@ class IrRasterizer {
   IrRasterStatus Render(const float* background, std::size_t background_size, const IrBlob* blobs,
                         std::size_t n_blobs, double saturation, std::uint16_t* out, std::size_t out_size);
 
+  // Not real time (allocates): holds `n_frames` backgrounds (back to back, each width x height float32
+  // counts) and each one's clip(background, 0, saturation) as uint16, replacing any held before.
+  // Throws InvalidArgument if `size` is not n_frames * width * height or n_frames is 0.
+  void SetBackgrounds(const float* frames, std::size_t size, std::size_t n_frames, double saturation);
+  std::size_t background_count() const { return n_backgrounds_; }
+
+  // Render(held background `background`, blobs, the saturation given to SetBackgrounds), the same pixels
+  // to the last bit: the held uint16 background is copied and only the rectangle that holds every
+  // blob's patch is drawn in float32 and converted (a frame's blobs cover a small part of it).
+  // kNoBackground for an index not held. Real-time: no allocation, no lock, no throw.
+  IrRasterStatus RenderOn(std::size_t background, const IrBlob* blobs, std::size_t n_blobs, std::uint16_t* out,
+                          std::size_t out_size);
+
+  // The patch of `b` on this frame; false when nothing of it lands (a blob Render skips).
+  bool Patch(const IrBlob& b, IrPatch* patch) const;
+
  private:
   void Draw(const IrBlob& b);
 
@@ -59,6 +80,10 @@ class IrRasterizer {
   std::vector<float> frame_;
   std::vector<double> gu_;    // a blob's Gaussian factor per column of its patch
   std::vector<double> du2_;   // its squared column distance per column
+  std::vector<float> backgrounds_;             // SetBackgrounds' frames, back to back
+  std::vector<std::uint16_t> clipped_;         // each one clipped to [0, saturation_] and truncated
+  std::size_t n_backgrounds_ = 0;
+  float saturation_ = 65535.0f;
 };
 
 }  // namespace arcloop

@@ -182,8 +182,12 @@ class RenderedFrame:
     layer: int
     arc_uv: np.ndarray | None   # where the arc was drawn (px), None if not visible
     delivered: bool             # False: a dropout (not published)
+    #: the message the core drew the frame into (``pixels`` is a read-only view of it), None: encode
+    encoded: bytes | None = None
 
     def message(self) -> bytes:
+        if self.encoded is not None:
+            return self.encoded
         return encode_frame(self.pixels, self.t_ns, self.index, self.job_line, self.layer, self.flags)
 
 
@@ -206,6 +210,7 @@ class Renderer:
                 from arcloop import core
 
                 self._raster = core.IrRasterizer(c.width, c.height)
+                self._header_size = int(core.FRAME_HEADER_SIZE)
             except (ImportError, AttributeError) as e:   # a core built before the rasterizer
                 if backend == "core":
                     raise ValueError(f"renderer: backend 'core' needs arcloop.core.IrRasterizer ({e})") from None
@@ -222,6 +227,8 @@ class Renderer:
         self._backgrounds = [
             (c.background_counts + self.rng.normal(0.0, c.background_noise_counts, (c.height, c.width))).astype(np.float32)
             for _ in range(32)]
+        if self._raster is not None:   # the core draws onto its own copies (render_message)
+            self._raster.set_backgrounds(np.stack(self._backgrounds), float(c.saturation_counts))
 
     def _blob(self, img: np.ndarray, u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0,
               r0: float = 1.0, reach: float = 4.0) -> None:
@@ -244,7 +251,7 @@ class Renderer:
         idx = self.index
         self.index += 1
         rng = self.rng
-        background = self._backgrounds[int(rng.integers(len(self._backgrounds)))]
+        k_background = int(rng.integers(len(self._backgrounds)))
         # (u0, v0, amp, sigma_u, sigma_v, halo, halo_radius, reach) per blob, in drawing order
         blobs: list[tuple[float, float, float, float, float, float, float, float]] = []
 
@@ -290,10 +297,19 @@ class Renderer:
                 ang = rng.uniform(0, 2 * np.pi)
                 su = rng.uniform(0.4, 0.7)
                 blob(uv[0] + r * np.cos(ang), uv[1] + r * np.sin(ang), peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
-        pixels = self.draw(background, blobs)
         flags = (FLAG_ARC_ON if scene.arc_on else 0) | (FLAG_ARC_VISIBLE if visible else 0)
+        encoded = None
+        if self.backend == "core":
+            # drawn straight into the frame message: the pixels outside the blobs' box are the held
+            # background's, copied; no uint16 array and no second copy into the message
+            encoded = self._raster.render_message(k_background, np.asarray(blobs, dtype=float).reshape(-1, 8),
+                                                  int(scene.t_ns), idx, int(scene.job_line), int(scene.layer), flags)
+            pixels = np.frombuffer(encoded, np.uint16, offset=self._header_size).reshape(c.height, c.width)
+        else:
+            pixels = self.draw(self._backgrounds[k_background], blobs)
         delivered = rng.random() >= c.dropout_probability
-        return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, delivered)
+        return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, delivered,
+                             encoded)
 
     def draw(self, background: np.ndarray, blobs: list[tuple[float, ...]], backend: str | None = None) -> np.ndarray:
         """The uint16 frame: ``background`` (float32 counts) plus ``blobs`` (rows u0, v0, amp, sigma_u, sigma_v,
