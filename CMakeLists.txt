@@ -69,6 +69,10 @@ target_link_libraries(arcloop_core PUBLIC
   Eigen3::Eigen ${OpenCV_LIBS} ${ARCLOOP_NLOPT} ${orocos_kdl_LIBRARIES}
   urdfdom::urdfdom_model nlohmann_json::nlohmann_json Threads::Threads)
 target_compile_options(arcloop_core PRIVATE ${ARCLOOP_WARNINGS})
+# The twin's rasterizer: sqrt without errno lets its halo loop vectorize (sqrt and division stay
+# correctly rounded, so the pixels are the same; the twin's per-frame cost, docs/benchmarks.md).
+set_source_files_properties(${PROJECT_SOURCE_DIR}/cpp/src/camera/ir_rasterizer.cpp PROPERTIES
+                            COMPILE_OPTIONS "-fno-math-errno")
 target_compile_definitions(arcloop_core PUBLIC ARCLOOP_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # ---- the Zenoh bus on an embedded CPython (used by the daemon and its tests) --------
