@@ -309,6 +309,13 @@ class TwinCell:
         self._seams: tuple[int, int] | None = None   # the welded layer's first and last segment (travel order)
         self._render_surface: np.ndarray | None = None   # the plant's true surface samples the camera sees
         self._p_P = np.asarray(plan.p_P, float)          # path points per layer in the part frame (closed: n+1)
+        #: the frame's geometry in one core call (None: a core without it, or a plan without the flattening:
+        #: the NumPy reference, _arc_point_reference)
+        self._arc_scene = None
+        if settings.renderer != "python" and hasattr(core, "TwinArcScene") and hasattr(plan, "axis_point_P"):
+            self._arc_scene = core.TwinArcScene(self.model, self.X_SP, np.asarray(plan.axis_point_P, float),
+                                                np.asarray(plan.axis_dir_P, float), float(plan.layer_angle_rad),
+                                                float(plan.base_thickness_mm))
         self._lock = threading.Lock()
         self._layer: int | None = None           # layer being welded
         self._run: _LayerRun | None = None       # the layer job whose arc is or was last on
@@ -593,7 +600,6 @@ class TwinCell:
     def _scene(self, idle_frame: bool = False) -> Scene | None:
         """The scene of now; None while no job runs (unless ``render_idle``, or ``idle_frame``: the frame
         after a job)."""
-        core = self._core
         snap = self.emu.snapshot()
         t, running, arc, line = snap.time_s, snap.running, snap.arc_on, snap.line
         rq, sq, cq = snap.robot_q, snap.station_q, snap.robot2_q
@@ -610,26 +616,19 @@ class TwinCell:
             # sees that; the plant's state itself cools at the next ARCON.
             off_s = t - self._last_arc_off if (self._last_arc_off is not None and not arc) else 0.0
             hotness = self.plant.hotness_after(off_s)
-        X_WT = core.forward_kinematics(self.model, "ma2010", rq)
-        X_WP = core.forward_kinematics(self.model, "d500b", sq) @ self.X_SP
-        X_WC = core.forward_kinematics(self.model, "ma1440", cq, frame="flange") @ self._camera_on_flange(layer)
-        R_CW, p_CW = rigid_inverse(X_WC)
-        p_C_mirror = None
-        if arc and heights is not None and seg is not None:
+        X_FC = self._camera_on_flange(layer)
+        above = 0.0
+        on_surface = bool(arc and heights is not None and seg is not None)
+        if on_surface:
             fx = self.truth.scene
             # the arc's bright centre above the true surface, wandering; higher on the seams (arc start, crater fill)
             above = self.s.arc_offset_mm + self._arc_wander()
             if seams is not None:
                 above += fx.seam_start_rise_mm if seg == seams[0] else fx.seam_stop_rise_mm if seg == seams[1] else 0.0
-            h = self._surface_under_torch(X_WT, X_WP, layer, seg, surface)
-            s, d = self._flame_axis(X_WT, X_WP, (float(heights[seg]) if h is None else h) + above)
-            p_W = X_WT[:3, 3] + s * X_WT[:3, 2]
-            if fx.reflection > 0 and abs(d) > 1e-9:   # the arc mirrored about the surface (the pool's reflection)
-                p_C_mirror = R_CW @ (p_W - (2.0 * above / d) * X_WT[:3, 2]) + p_CW
         else:
-            p_W = X_WT[:3, 3]
             arc = arc and seg is not None
-        p_C = R_CW @ p_W + p_CW
+        geometry = self._arc_point if self._arc_scene is not None else self._arc_point_reference
+        p_C, p_C_mirror = geometry(rq, sq, cq, X_FC, on_surface, above, layer, seg, surface, heights)
         # The camera's stamp: the controller instant plus the camera-to-controller offset and the stamp's jitter.
         offset = self.truth.true.time_offset_s
         if self.truth.scene.stamp_jitter_s > 0:
@@ -637,6 +636,46 @@ class TwinCell:
         self._stamp_offset_s = offset
         return Scene(t_ns=int(round((t + offset) * 1e9)), arc_on=bool(arc), p_C_arc=p_C, hotness=hotness,
                      job_line=int(line), layer=-1 if layer is None else int(layer), p_C_mirror=p_C_mirror)
+
+    def _chord(self, layer: int | None, surface: np.ndarray | None) -> np.ndarray | None:
+        """The layer's path points in P that the true surface is sampled along (n + 1), None if unknown."""
+        n = self.plan.n_segments
+        if surface is None or layer is None or not (0 <= layer < len(self._p_P)) or self._p_P.shape[1] < n + 1:
+            return None
+        return self._p_P[layer, :n + 1]
+
+    def _arc_point(self, rq: np.ndarray, sq: np.ndarray, cq: np.ndarray, X_FC: np.ndarray, on_surface: bool,
+                   above: float, layer: int | None, seg: int | None, surface: np.ndarray | None,
+                   heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(p_C, p_C_mirror or None) of the frame, by the core (core.TwinArcScene): the arc's bright centre
+        ``above`` the true surface under the torch when ``on_surface`` (the segment's planned height when the
+        surface is unknown), else the TCP. :meth:`_arc_point_reference` is the same in NumPy."""
+        chord = self._chord(layer, surface) if on_surface else None
+        fallback = float(heights[seg]) if on_surface else 0.0
+        p_C, p_C_mirror, _, _ = self._arc_scene.compute(
+            rq, sq, cq, X_FC, on_surface, above, -1 if seg is None else int(seg), surface if chord is not None else None,
+            chord, bool(self.plant.closed), fallback, self.truth.scene.reflection > 0)
+        return p_C, p_C_mirror
+
+    def _arc_point_reference(self, rq: np.ndarray, sq: np.ndarray, cq: np.ndarray, X_FC: np.ndarray,
+                             on_surface: bool, above: float, layer: int | None, seg: int | None,
+                             surface: np.ndarray | None, heights: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+        """:meth:`_arc_point` in NumPy through the core's single calls (forward kinematics, flattening)."""
+        core = self._core
+        X_WT = core.forward_kinematics(self.model, "ma2010", rq)
+        X_WP = core.forward_kinematics(self.model, "d500b", sq) @ self.X_SP
+        X_WC = core.forward_kinematics(self.model, "ma1440", cq, frame="flange") @ X_FC
+        R_CW, p_CW = rigid_inverse(X_WC)
+        p_C_mirror = None
+        if on_surface:
+            h = self._surface_under_torch(X_WT, X_WP, layer, seg, surface)
+            s, d = self._flame_axis(X_WT, X_WP, (float(heights[seg]) if h is None else h) + above)
+            p_W = X_WT[:3, 3] + s * X_WT[:3, 2]
+            if self.truth.scene.reflection > 0 and abs(d) > 1e-9:   # the arc mirrored about the surface
+                p_C_mirror = R_CW @ (p_W - (2.0 * above / d) * X_WT[:3, 2]) + p_CW
+        else:
+            p_W = X_WT[:3, 3]
+        return R_CW @ p_W + p_CW, p_C_mirror
 
     def _surface_under_torch(self, X_WT: np.ndarray, X_WP: np.ndarray, layer: int | None, seg: int,
                              surface: np.ndarray | None) -> float | None:
