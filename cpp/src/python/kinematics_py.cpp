@@ -38,6 +38,17 @@ ToolFrame AsFrame(const py::handle& h) {
   return h.cast<ToolFrame>();
 }
 
+// Geodesic in SE(3) x R3 as the emulator's MOVL needs it: position linear, rotation slerp (the shorter
+// way), s in [0, 1] from X0 to X1.
+Eigen::Matrix4d InterpolatePose(const Eigen::Matrix4d& X0, const Eigen::Matrix4d& X1, double s) {
+  const Eigen::Quaterniond q0(Eigen::Matrix3d(X0.topLeftCorner<3, 3>()));
+  const Eigen::Quaterniond q1(Eigen::Matrix3d(X1.topLeftCorner<3, 3>()));
+  Eigen::Matrix4d X = Eigen::Matrix4d::Identity();
+  X.topLeftCorner<3, 3>() = q0.slerp(s, q1).toRotationMatrix();
+  X.topRightCorner<3, 1>() = X0.topRightCorner<3, 1>() + s * (X1.topRightCorner<3, 1>() - X0.topRightCorner<3, 1>());
+  return X;
+}
+
 Eigen::Isometry3d AsPose(const Eigen::Matrix4d& M) {
   Eigen::Isometry3d X = Eigen::Isometry3d::Identity();
   X.linear() = M.topLeftCorner<3, 3>();
@@ -141,19 +152,29 @@ ARCLOOP_PYBIND(kinematics) {
       py::arg("model"), py::arg("machine"), py::arg("q"), py::arg("frame") = "tool",
       "X_B<frame>(q) in the machine's base frame (mm).");
   m.def(
-      "interpolate_pose",
-      [](const Eigen::Matrix4d& X0, const Eigen::Matrix4d& X1, double s) {
-        // Geodesic in SE(3) x R3 as the emulator's MOVL needs it: position linear, rotation slerp
-        // (the shorter way), s in [0, 1] from X0 to X1.
-        const Eigen::Quaterniond q0(Eigen::Matrix3d(X0.topLeftCorner<3, 3>()));
-        const Eigen::Quaterniond q1(Eigen::Matrix3d(X1.topLeftCorner<3, 3>()));
-        Eigen::Matrix4d X = Eigen::Matrix4d::Identity();
-        X.topLeftCorner<3, 3>() = q0.slerp(s, q1).toRotationMatrix();
-        X.topRightCorner<3, 1>() = X0.topRightCorner<3, 1>() + s * (X1.topRightCorner<3, 1>() - X0.topRightCorner<3, 1>());
-        return X;
-      },
+      "interpolate_pose", &InterpolatePose,
       py::arg("X0"), py::arg("X1"), py::arg("s"),
       "The pose a fraction s (0..1) from X0 to X1 (4x4, mm): translation linear, rotation by slerp.");
+  m.def(
+      "tcp_linear_joints",
+      [](const CellModel& c, const Eigen::Matrix4d& X0, const Eigen::Matrix4d& X1, double s,
+         const Eigen::VectorXd& station_q, bool coordinated, const Eigen::VectorXd& q_seed) -> py::object {
+        // one tick of a MOVL: the torch a fraction s along the move (in the table frame when coordinated,
+        // the table at station_q), the MA2010's joints by one IK attempt from the previous tick's
+        Eigen::Matrix4d X_W = InterpolatePose(X0, X1, s);
+        if (coordinated && c.has(Machine::kD500B))
+          X_W = ForwardKinematics(c, Machine::kD500B, station_q, ToolFrame::kTool).matrix() * X_W;
+        IkOptions o;
+        o.max_retries = 0;
+        const IkResult r = InverseKinematics(c, Machine::kMA2010, AsPose(X_W), q_seed, o);
+        if (!r.ok()) return py::none();
+        return py::cast(r.q);
+      },
+      py::arg("model"), py::arg("X0"), py::arg("X1"), py::arg("s"), py::arg("station_q"), py::arg("coordinated"),
+      py::arg("q_seed"),
+      "MA2010 joints (rad) with the torch TCP a fraction s along the straight move X0 -> X1 (4x4, mm; in the D500B "
+      "table frame when coordinated, the table at station_q), by one IK attempt seeded at q_seed; None where it "
+      "fails. interpolate_pose, forward_kinematics and inverse_kinematics(max_retries=0) in one call.");
   m.def(
       "default_pulses_per_degree", [](py::object mm) { return DefaultPulsesPerDegree(AsMachine(mm)); },
       py::arg("machine"), "The DX200 pulses-per-degree table of a machine (one value per joint).");

@@ -438,6 +438,37 @@ def test_pose_interpolation_is_linear_in_position_and_even_in_rotation(layer):
         assert angle(X[:3, :3].T @ X1[:3, :3]) == pytest.approx((1 - s) * full, abs=1e-9)
 
 
+def test_a_linear_tick_in_one_core_call_is_the_three_call_path(layer):
+    """core.tcp_linear_joints (TcpLinearPath.at's one call) against interpolate_pose, the table's forward
+    kinematics and one IK attempt called one by one: the same joints, world and coordinated moves, and
+    None where the single attempt fails (counted by TcpLinearPath)."""
+    from arcloop import core
+    from arcloop.twin.dx200.kinematics import TcpLinearPath
+
+    kin = CellKinematics.from_urdf()
+    lj, _ = layer
+    path = TcpLinearPath(kin)
+    checked = 0
+    for k in range(0, 40, 6):
+        rq0, rq1, sq0, sq1 = lj.robot_q[k], lj.robot_q[k + 1], lj.station_q[k], np.asarray(lj.station_q[k]) + [0.0, 0.05]
+        for coordinated in (False, True):
+            move = path.prepare(rq0, rq1, sq0, sq1, coordinated)
+            for s in (0.0, 0.3, 0.9):
+                sq = sq0 + s * (sq1 - sq0)
+                X_W = kin.X_WFrame(sq, coordinated) @ np.asarray(core.interpolate_pose(move.X0, move.X1, s))
+                want, info = core.inverse_kinematics(kin.model, "ma2010", X_W, rq0, max_retries=0)
+                got = path.at(move, s, sq, rq0)
+                if info["status"] == "solved":
+                    assert got is not None and np.abs(got - want).max() < 1e-12
+                    checked += 1
+                else:
+                    assert got is None
+    assert checked >= 30 and path.ik_failures == 0
+    far = np.eye(4)
+    far[:3, 3] = [9000.0, 0.0, 0.0]                 # out of the MA2010's reach
+    assert path.at(type(move)(False, far, far), 0.5, sq0, rq0) is None and path.ik_failures == 1
+
+
 def test_cli_rejects_bad_flags_and_a_taken_port():
     env = {**os.environ, "PYTHONPATH": str(PKG)}
     r = subprocess.run([sys.executable, "-m", "arcloop", "twin", "dx200", "--state-to", "nowhere"], env=env,

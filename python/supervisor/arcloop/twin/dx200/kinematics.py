@@ -84,11 +84,9 @@ class TcpLinearPath:
     def at(self, move: LinearMove, s: float, station_q: np.ndarray, q_seed: np.ndarray) -> np.ndarray | None:
         """Robot joints (rad) with the torch a fraction ``s`` along the move, the table at ``station_q``;
         None where the IK fails."""
-        X = np.asarray(core.interpolate_pose(move.X0, move.X1, float(s)))
-        X_W = self.kinematics.X_WFrame(station_q, move.coordinated) @ X
-        q, info = core.inverse_kinematics(self.kinematics.model, "ma2010", X_W, np.asarray(q_seed, float),
-                                          max_retries=0)
-        if info.get("status") != "solved":
+        # interpolate_pose, the table's pose (X_WFrame) and one IK attempt in one core call (the clock's hot path)
+        q = core.tcp_linear_joints(self.kinematics.model, move.X0, move.X1, float(s), station_q, move.coordinated,
+                                   q_seed)
+        if q is None:
             self.ik_failures += 1
-            return None
-        return np.asarray(q, float)
+        return q
