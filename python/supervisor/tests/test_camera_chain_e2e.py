@@ -42,8 +42,28 @@ def _base_layer_error(out: Path, daemon_camera: str) -> np.ndarray:
         offset = json.loads(c.execute("SELECT value FROM meta WHERE key = 'height_offset_mm'").fetchone()[0])
     with np.load(io.BytesIO(state)) as z:
         truth = z["history"][-1]
+    _check_previews_follow_the_recording(out)
     measured = np.array([np.nan if h is None else h for _, h in rows])
     return measured + offset - truth - TwinSettings().arc_offset_mm
+
+
+def _check_previews_follow_the_recording(out: Path) -> None:
+    """No live view: the daemon republishes only the frames the recording keeps (live.preview_every raised
+    from 3 to record_frame_every, 30), and the recording still holds one in 30 of the frames it took."""
+    import yaml
+    from mcap.reader import make_reader
+
+    from arcloop.live.foxglove_sink import TOPICS
+
+    daemon = yaml.safe_load((out / "run" / "daemon_cell.yaml").read_text())
+    assert daemon["live"]["preview_every"] == 30
+    with sqlite3.connect(out / "build.sqlite") as c:
+        frames_in = json.loads(c.execute("SELECT value FROM meta WHERE key = 'daemon_stats'").fetchone()[0])["frames_in"]
+    with open(out / "build.mcap", "rb") as f:
+        s = make_reader(f).get_summary()
+    images = sum(n for cid, n in s.statistics.channel_message_counts.items()
+                 if s.channels[cid].topic == TOPICS["image"])
+    assert frames_in > 300 and 0.8 * frames_in / 30 <= images <= frames_in / 30 + 1, (frames_in, images)
 
 
 def test_a_daemon_with_the_true_camera_measures_better_than_one_with_the_drawn_calibration(tmp_path):

@@ -146,3 +146,22 @@ def test_colours_and_quaternions():
                        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
                        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
         assert np.allclose(R, R2, atol=1e-9)
+
+
+def test_the_daemon_previews_follow_what_the_build_keeps():
+    """The preview decimation a build asks of the daemon: every frame its consumers keep (the gcd of the live
+    view's and the recording's keep-every-Ns), never fewer previews than live.preview_every allows."""
+    cfg = LiveConfig()                                   # frame_every 1, record_frame_every 30, preview_every 3
+    assert cfg.preview_every_for(live_view=True, record=True) == 3
+    assert cfg.preview_every_for(live_view=False, record=True) == 30
+    assert cfg.preview_every_for(live_view=False, record=False) == 3   # nobody subscribes: as configured
+    assert LiveConfig(frame_every=20, record_frame_every=30).preview_every_for(True, True) == 10
+    assert LiveConfig(frame_every=20, record_frame_every=0).preview_every_for(True, True) == 20
+    assert LiveConfig(preview_every=0).preview_every_for(False, True) == 0   # every frame on camera/frame
+    assert LiveConfig(preview_every=5, frame_every=2).preview_every_for(True, False) == 5
+    assert LiveOptions(enabled=False).preview_every(cfg) == 30
+    assert LiveOptions(enabled=False, record=False).preview_every(cfg) == 3
+    assert LiveOptions().preview_every(cfg) == 3 and LiveOptions().preview_every(LiveConfig(enabled=False)) == 30
+    # what the recording then keeps of the previews is one in record_frame_every camera frames
+    s = LiveConfig(preview_every=cfg.preview_every_for(False, True))
+    assert s.every(s.record_frame_every) == 1

@@ -234,7 +234,22 @@ class LiveConfig:
                                "takes on camera/preview, which the live view and the recording read (so the "
                                "supervisor does not receive every 153.6 kB frame to keep a few; frame_every and "
                                "record_frame_every still count camera frames, rounded to previews); 0: they "
-                               "read camera/frame, every frame.", min=0, max=1000)
+                               "read camera/frame, every frame. A twin build (arcloop build --cell twin) raises it "
+                               "to what it keeps: with no live view, record_frame_every.", min=0, max=1000)
+
+    def preview_every_for(self, live_view: bool, record: bool) -> int:
+        """The daemon's preview decimation for a supervisor that keeps the live view's frames (``live_view``)
+        and the recording's (``record``): the largest that still holds every frame they keep (the gcd of
+        their keep-every-Ns), never below ``preview_every``; ``preview_every`` itself when it is 0 or nothing
+        keeps frames."""
+        import math
+
+        needs = ([self.frame_every] if live_view else []) + ([self.record_frame_every] if record and
+                                                              self.record_frame_every > 0 else [])
+        if self.preview_every == 0 or not needs:
+            return self.preview_every
+        g = math.gcd(*needs)
+        return g if g >= self.preview_every else self.preview_every
 
     def every(self, frames: int) -> int:
         """A keep-every-N of camera frames as a keep-every-N of the frames the supervisor receives (the

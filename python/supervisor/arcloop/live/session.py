@@ -43,6 +43,11 @@ class LiveOptions:
         given = {k: v for k, v in (("enabled", self.enabled), ("host", self.host), ("port", self.port)) if v is not None}
         return replace(cfg, **given)
 
+    def preview_every(self, cfg: LiveConfig) -> int:
+        """The daemon's preview decimation this build needs (:meth:`LiveConfig.preview_every_for`)."""
+        s = self.resolve(cfg)
+        return s.preview_every_for(s.enabled, self.record)
+
 
 def recording_path(out: Path) -> Path:
     """build.mcap, or the first free build.resumeN.mcap when a run already recorded one (whole, or the

@@ -12,7 +12,7 @@ import sqlite3
 import logging
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -136,8 +136,9 @@ class Build:
 
         twin_state = p.store.twin_state()
         try:
+            twin = replace(self.opts.twin, live=self.opts.live)
             return open_cell(self.opts.cell, self.opts.out / "run", p.plan_path,
-                             twin_state[1] if twin_state else None, self.opts.twin)
+                             twin_state[1] if twin_state else None, twin)
         except (Dx200Error, DaemonError, OSError, RuntimeError, ValueError) as e:
             log.debug("the cell could not be opened", exc_info=True)
             where = "the twin" if self.opts.cell == "twin" else f"the cell {self.opts.cell}"

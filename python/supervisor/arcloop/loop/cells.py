@@ -55,6 +55,9 @@ class TwinOptions:
     #: "configured": the daemon gets the cell YAML's camera (a real cell's case); "true": the twin's true
     #: intrinsics, distortion and hand-eye (what a perfect calibration would give it)
     daemon_camera: str = "configured"
+    #: the build's arcloop.live.session.LiveOptions (None: the config's live section as it is): the daemon's
+    #: previews follow what the build keeps (no live view: only the recording's frames)
+    live: Any = None
 
     def problems(self) -> list[str]:
         """What is wrong with these options (each naming its command-line option), before anything starts."""
@@ -326,6 +329,10 @@ class LoopbackTwin:
             data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0, "open_timeout_s": 30.0,
                                              "n_buffers": n_buffers, "packet_size": packet})
         data["urdf"] = str(repo_path(base.urdf))
+        if opts.live is not None:
+            # the daemon republishes only the frames this build keeps (153.6 kB each through the router and
+            # the supervisor's Python; a build without the live view keeps one in record_frame_every)
+            data["live"]["preview_every"] = opts.live.preview_every(base.live)
         run.mkdir(parents=True, exist_ok=True)
         # The twin's true camera chain: drawn once per build folder (a resumed build keeps its camera).
         from arcloop.twin.camera_truth import TRUTH_FILE, truth_for_build
