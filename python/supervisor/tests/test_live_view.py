@@ -28,7 +28,11 @@ def test_live_server_advertises_the_channels_and_streams_the_build(watched_build
     for key in ("image", "annotations", "scene", "layer", "flame", "status", "events", "robot"):
         assert got.count(TOPICS[key]) > 0, key
     assert got.count(TOPICS["layer"]) == 3
-    assert got.count(TOPICS["image"]) > 100          # frame_every 1: most frames of ~1000 per layer
+    # the twin's live view shows the camera at its pace in wall time (frame_every 1 x time scale 30: one frame
+    # in 30, ~30 a wall second), not 30 x faster; a client may miss a few
+    with sqlite3.connect(f"file:{out / 'build.sqlite'}?mode=ro", uri=True) as c:
+        frames_in = json.loads(c.execute("SELECT value FROM meta WHERE key = 'daemon_stats'").fetchone()[0])["frames_in"]
+    assert frames_in > 1500 and 0.5 * frames_in / 30 <= got.count(TOPICS["image"]) <= frames_in / 30 + 2
     assert "live view on ws://127.0.0.1:" in stderr
 
 

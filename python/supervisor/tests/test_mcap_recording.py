@@ -43,14 +43,19 @@ def test_recording_reads_back_with_its_channels_and_counts(watched_build):
     assert counts[TOPICS["layer"]] == complete == 3 and [m["layer"] for m in layers] == [0, 1, 2]
     # the events from the live session's start on (the plan's "start" event comes before the cell opens)
     assert 0 < counts[TOPICS["events"]] <= events
-    # decimation: the recorder sees the daemon's previews (every 3rd camera frame, live.preview_every) and
-    # keeps every 10th of them: every 30th camera frame (live.record_frame_every)
+    # decimation: the recorder sees the daemon's previews and keeps one in every 30 camera frames
+    # (live.record_frame_every). The build set the previews to what it keeps: the live view at the
+    # camera's pace in wall time (frame_every 1 x time scale 30 = 30) and the recording (30): one in 30.
+    import yaml
+
+    daemon = yaml.safe_load((out / "run" / "daemon_cell.yaml").read_text())["live"]
+    assert (daemon["frame_every"], daemon["preview_every"]) == (30, 30)
     seen = stats["record"]["frames_seen"]
-    assert counts[TOPICS["image"]] == stats["record"]["frames_sent"] == (seen + 9) // 10
+    assert counts[TOPICS["image"]] == stats["record"]["frames_sent"] == seen
     with sqlite3.connect(f"file:{out / 'build.sqlite'}?mode=ro", uri=True) as c:
         daemon_frames = json.loads(c.execute("SELECT value FROM meta WHERE key = 'daemon_stats'").fetchone()[0])
-    # one preview per 3 frames the daemon took; the ring of the live feed may drop a few under load
-    assert 0.8 * daemon_frames["frames_in"] / 3 <= seen <= daemon_frames["frames_in"] / 3 + 1
+    # one preview per 30 frames the daemon took; the ring of the live feed may drop a few under load
+    assert 0.8 * daemon_frames["frames_in"] / 30 <= seen <= daemon_frames["frames_in"] / 30 + 1
     assert counts[TOPICS["scene"]] >= 3 and counts[TOPICS["flame"]] > 100
 
 

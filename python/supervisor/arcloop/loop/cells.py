@@ -25,7 +25,7 @@ from arcloop.bus.keys import Keys
 from arcloop.bus.certs import make_cell_keys
 from arcloop.bus.session import open_session
 from arcloop.config import schema
-from arcloop.config.cell import CellConfig, load_cell_config
+from arcloop.config.cell import CellConfig, LiveConfig, load_cell_config
 from arcloop.daemon.process import DaemonError, DaemonProcess, die_with_parent
 from arcloop.loop.job_watch import HealthCheck, JobVerdict, watch_job
 from arcloop.loop.sequencer import Paused
@@ -329,10 +329,15 @@ class LoopbackTwin:
             data["camera"]["source"].update({"uri": "127.0.0.1", "timeout_s": 30.0, "open_timeout_s": 30.0,
                                              "n_buffers": n_buffers, "packet_size": packet})
         data["urdf"] = str(repo_path(base.urdf))
+        # The live view shows the camera at its own pace in wall time, as on a cell (30 frames a second), not
+        # time_scale x faster: no screen shows 3,000 frames a second, and each costs the supervisor a
+        # 153.6 kB copy. The recording keeps its frames in controller time (record_frame_every) as ever.
+        live = data["live"]
+        live["frame_every"] = min(1000, int(live["frame_every"]) * max(1, round(opts.time_scale)))
         if opts.live is not None:
-            # the daemon republishes only the frames this build keeps (153.6 kB each through the router and
-            # the supervisor's Python; a build without the live view keeps one in record_frame_every)
-            data["live"]["preview_every"] = opts.live.preview_every(base.live)
+            # the daemon republishes only the frames this build keeps (through the router and the supervisor's
+            # Python): the gcd of the live view's and the recording's keep-every-N
+            live["preview_every"] = opts.live.preview_every(schema.from_mapping(LiveConfig, live, "<twin live>"))
         run.mkdir(parents=True, exist_ok=True)
         # The twin's true camera chain: drawn once per build folder (a resumed build keeps its camera).
         from arcloop.twin.camera_truth import TRUTH_FILE, truth_for_build
