@@ -105,6 +105,11 @@ def test_save_load_continues_the_same_part(tmp_path):
     f = tmp_path / "part.npz"
     first.save(f)
     assert not list(tmp_path.glob(".*tmp"))       # no temp file left behind
+    # the bytes the build stores per layer (TwinCell.state_bytes) hold the same part as the file
+    import io
+    again = Plant.load(io.BytesIO(first.to_bytes()))
+    np.testing.assert_array_equal(again.surface_mm, first.surface_mm)
+    assert again.layers == 3 and again.rng.bit_generator.state == first.rng.bit_generator.state
     resumed = Plant.load(f)
     assert resumed.layers == 3
     for i in range(3, 6):

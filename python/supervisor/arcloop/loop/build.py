@@ -22,6 +22,7 @@ from arcloop.bus.keys import Keys
 from arcloop.config import schema
 from arcloop.config.process import ProcessConfig, load_process
 from arcloop.daemon.link import DaemonLink
+from arcloop.dx200.joint_limits import load_machine_limits
 from arcloop.live.session import LiveOptions, LiveSession, build_info, layer_view
 from arcloop.loop.cells import Cell, TwinOptions, open_cell
 from arcloop.inform.writer import WriterConfig
@@ -186,8 +187,10 @@ class Build:
                 if bool(p.plan.is_base[i]) and not self.opts.dry_run:
                     calibrate_height_offset(p.store, p.plan, i)
 
+            # the machine limits every written job is validated against, read once for the build (not from
+            # the URDF files again for each of a layer's jobs)
             writer = PlanJobWriter(p.plan, p.process, dry_run=self.opts.dry_run,
-                                   config=WriterConfig(tool=cell.config.controller.tool))
+                                   config=WriterConfig(tool=cell.config.controller.tool, limits=load_machine_limits()))
             rule = p.process.sequence.interpass
             interpass = (IrInterpass(rule, daemon.idle_intensity, writer.dwell_job, p.store)
                          if rule.rule == "ir" and not self.opts.dry_run else None)

@@ -39,7 +39,6 @@ import json
 import logging
 import math
 import re
-import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -816,10 +815,9 @@ class TwinCell:
 
     # ---- lifecycle ------------------------------------------------------------------------------
     def state_bytes(self) -> bytes:
-        with self._lock, tempfile.TemporaryDirectory() as d:
-            p = Path(d) / "plant.npz"
-            self.plant.save(p)
-            return p.read_bytes()
+        """The plant's state (npz bytes, Plant.load reads them): the build stores it with each welded layer."""
+        with self._lock:
+            return self.plant.to_bytes()
 
     def status(self) -> dict:
         with self._lock:

@@ -276,6 +276,10 @@ class Plant:
 
     def save(self, path: str | Path) -> None:
         """Writes the state (npz) atomically: temp file, fsync, rename."""
+        write_atomic(path, self.to_bytes())
+
+    def to_bytes(self) -> bytes:
+        """The state as :meth:`save` writes it (npz): what :meth:`load` reads back."""
         buf = io.BytesIO()
         hist = np.array(self.history) if self.history else np.zeros((0, self.n_segments))
         np.savez(buf, surface_mm=self.surface_mm, history=hist, flags=np.array(self.flags, dtype=bool),
@@ -283,7 +287,7 @@ class Plant:
                  segment_length_mm=self.segment_length_mm, closed=self.closed,
                  params=json.dumps(asdict(self.params)),
                  rng=json.dumps(self.rng.bit_generator.state))
-        write_atomic(path, buf.getvalue())
+        return buf.getvalue()
 
     @classmethod
     def load(cls, path: str | Path, params: PlantParams | None = None) -> "Plant":
