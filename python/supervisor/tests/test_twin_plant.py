@@ -226,3 +226,20 @@ def test_twin_cell_deposits_a_layer_at_the_speeds_of_its_uploaded_job():
     ref.deposit_layer(v_path, -1, planned_surface_mm=np.asarray(plan.h_d[layer - 1], float))
     np.testing.assert_allclose(cell.plant.segment_heights(), ref.segment_heights(), rtol=1e-12)
     assert np.ptp(np.diff(ref.segment_heights())) > 0 and np.all(np.diff(ref.segment_heights()) < 0)
+
+
+def test_the_cooling_hotness_the_camera_sees_is_the_models():
+    """Plant.hotness_after (scalar math, every camera frame) against hotness_of of the cooled energy, for both
+    hotness laws, with and without a cap; the state is left as it was."""
+    from arcloop.twin.plant import hotness_of
+
+    for law, cap in (("saturating", None), ("linear", None), ("linear", 1.3)):
+        plant = Plant(quiet(hot_energy_j=2.0e5, initial_energy_j=3.5e5, tau_s=40.0, hotness_law=law,
+                            hotness_max=cap), N, SEG)
+        theta = plant.theta_j
+        for s in (0.0, -1.0, 5.0, 60.0, 400.0):
+            want = float(hotness_of(plant.params, theta * np.exp(-max(0.0, s) / 40.0)))
+            assert plant.hotness_after(s) == pytest.approx(want, rel=1e-12, abs=1e-15), (law, cap, s)
+        assert plant.theta_j == theta
+    assert Plant(quiet(hot_energy_j=1.0, initial_energy_j=10.0, hotness_law="linear", hotness_max=1.3),
+                 N, SEG).hotness_after(0.0) == 1.3

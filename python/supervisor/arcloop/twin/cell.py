@@ -35,6 +35,7 @@ answers JSON (layers deposited, hotness, stand-off flags, partial layers, faults
 """
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -66,6 +67,7 @@ log = logging.getLogger("arcloop.twin.cell")
 _LAYER_IN_NAME = re.compile(r"_L(\d+)(?:_\d\d)?$")
 
 
+@functools.lru_cache(maxsize=256)   # asked for every camera frame, of a few job names per layer
 def layer_of_job(name: str) -> int | None:
     """The layer number in a job name ``<PART>_L<nnn>`` (parts ``_L<nnn>_01``), else None."""
     m = _LAYER_IN_NAME.search(name.upper())
@@ -381,9 +383,11 @@ class TwinCell:
         return out
 
     def _project(self, p_C: np.ndarray) -> np.ndarray:
-        out = np.full((len(p_C), 2), np.nan)
-        for k, p in enumerate(np.atleast_2d(p_C)):
-            uv = self.camera.project(np.asarray(p, float))
+        pts = np.atleast_2d(p_C)
+        out = np.full((len(pts), 2), np.nan)
+        project = self.camera.project
+        for k in range(len(pts)):
+            uv = project(pts[k])
             if uv is not None:
                 out[k] = uv
         return out

@@ -41,6 +41,7 @@ from __future__ import annotations
 import io
 import json
 import logging
+import math
 from dataclasses import asdict, dataclass, field as dc_field
 from pathlib import Path
 
@@ -248,8 +249,11 @@ class Plant:
     def hotness_after(self, seconds: float) -> float:
         """The hotness after ``seconds`` more of arc-off cooling, without changing the state (what the
         camera sees while the part cools between layers)."""
-        theta = self.theta_j * float(np.exp(-max(0.0, seconds) / self.params.tau_s))
-        return float(hotness_of(self.params, theta))
+        # scalar math: the camera asks for it every frame (hotness_of's NumPy is for arrays)
+        p = self.params
+        x = self.theta_j * math.exp(-max(0.0, seconds) / p.tau_s) / p.hot_energy_j
+        w = -math.expm1(-x) if p.hotness_law == "saturating" else x
+        return w if p.hotness_max is None else min(w, p.hotness_max)
 
     def segment_heights(self) -> np.ndarray:
         return self.surface_mm.reshape(self.n_segments, self.sps).mean(axis=1)
