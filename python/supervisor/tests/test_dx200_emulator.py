@@ -551,6 +551,52 @@ def test_motion_arc_time_counts_motion_and_arc_not_the_dwell(tmp_path, layer):
         assert emu.sim_time >= motion + dwell - 1e-6
 
 
+def test_a_wait_job_run_again_is_seen_running_every_time(tmp_path):
+    """The IR interpass rule runs one wait job (a TIMER, nothing else) again and again: its cursor already
+    stands on the job's END at every START after the first, so only seeing it run proves it ran. The dwell
+    clock keeps the usual pace until a status read has seen the job running: at time scale 100 and a dwell
+    100 x faster, a 10 s wait (1 ms of wall, time-compressed) is seen running and ends at its END every
+    time; a wait nobody polls still gets the faster clock after DWELL_UNSEEN_WALL_S."""
+    from arcloop.inform.writer import write_dwell_job
+    from arcloop.loop.job_watch import watch_job
+    from arcloop.loop.sequencer import end_line_of
+    from arcloop.twin.dx200.state_stream import DWELL_UNSEEN_WALL_S
+
+    written = write_dwell_job("PART_W001", 10.0)
+    with Dx200Emulator(time_scale=100.0, dwell_time_scale=1e4, jobs_dir=tmp_path / "JOB") as emu:
+        emu.idle_clock = False
+        c = _client(emu)
+        for f, text in written.files.items():
+            c.upload_job(f, text)
+        with c:
+            end = end_line_of(written.files["PART_W001.JBI"], "PART_W001")
+            verdicts = [watch_job(c, "PART_W001", end, timeout_s=10.0) for _ in range(6)]
+            assert all(v.ok for v in verdicts), [v.as_dict() for v in verdicts]
+            assert [v.evidence for v in verdicts[1:]] == ["running seen"] * 5
+            # each wait's 10 s, and each START's first step and stop on the controller's 4 ms grid
+            assert 60.0 <= emu.sim_time < 60.0 + 6 * 0.1
+            # a first poll late by 20 ms of wall (a loaded host): the wait still runs at the usual pace (10 s at
+            # 100x: 0.1 s), so the poll sees it running; the faster dwell (1 ms) would have ended it unseen
+            for _ in range(3):
+                c.start("PART_W001")
+                time.sleep(0.02)
+                assert c.rstats().running
+                deadline = time.monotonic() + 5.0
+                while c.rstats().running and time.monotonic() < deadline:
+                    time.sleep(0.002)
+                q = c.rjseq()
+                assert (q.job, q.line) == ("PART_W001", end)
+            # nobody polls: the usual pace for DWELL_UNSEEN_WALL_S, then the dwell's (60 s: 0.6 s at 100x alone)
+            long = write_dwell_job("PART_W002", 60.0)
+            c.upload_job("PART_W002.JBI", long.files["PART_W002.JBI"])
+            t0, sim0 = time.monotonic(), emu.sim_time
+            c.start("PART_W002")
+            while emu.sim_time < sim0 + 59.9 and time.monotonic() - t0 < 5.0:
+                time.sleep(0.005)
+            assert emu.sim_time >= sim0 + 59.9
+            assert time.monotonic() - t0 < DWELL_UNSEEN_WALL_S + 0.3
+
+
 def _run_collecting(tmp_path: Path, written, dwell_time_scale: float | None) -> tuple[list, list[tuple[int, bool]], float]:
     """Runs ``written`` with the state stream on: (segment events, (clock ms, running) per packet, the
     motion-and-arc time)."""

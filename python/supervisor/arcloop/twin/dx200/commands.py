@@ -12,6 +12,8 @@ refusal raises :class:`~.jobs.Refusal` (sent as ``ERROR: <code> <text>``). Calle
 """
 from __future__ import annotations
 
+import time
+
 from arcloop.dx200 import constants as dx
 from arcloop.twin.dx200.controller import ControllerState
 from arcloop.twin.dx200.interpreter import JobInterpreter, load_program
@@ -72,6 +74,7 @@ class Commands:
             return DONE
         self.interpreter.select(load_program(self.store, name))
         s.running = True
+        s.run_seen, s.started_wall_s = False, time.monotonic()
         return DONE
 
     def _hold(self, arg: str) -> str:
@@ -93,6 +96,8 @@ class Commands:
 
     def _rstats(self, arg: str) -> str:
         s = self.s
+        if s.running:
+            s.run_seen = True
         bits1 = {"STEP": False, "1_CYCLE": False, "AUTO": True, "RUNNING": s.running,
                  "SAFETY_SPEED": False, "TEACH": False, "PLAY": True, "COMMAND_REMOTE": True}
         word1 = sum(1 << b for b, n in enumerate(dx.RSTATS1_BITS) if bits1[n])

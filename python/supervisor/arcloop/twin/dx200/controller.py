@@ -35,6 +35,11 @@ class ControllerState:
     #: controller time (s) with a motion step under way or the arc on: what ``speedup_over_real_time``
     #: counts (a TIMER with the arc off -- a dwell, an interpass wait -- and time between jobs are not)
     motion_arc_s: float = 0.0
+    #: False from a START until a status read (RSTATS, HSES status) has reported the job running: until
+    #: then the twin's dwell clock keeps the usual pace (a job of one long TIMER -- an interpass wait --
+    #: must not end, time-compressed, before any poll could see it run; a real one takes its seconds)
+    run_seen: bool = True
+    started_wall_s: float = 0.0    #: the host's monotonic time of the last START of a job by name
 
     @property
     def held(self) -> bool:

@@ -36,6 +36,9 @@ from arcloop.twin.dx200.state_packet import PacketEncoder
 log = logging.getLogger("arcloop.twin.dx200.state_stream")
 
 TICK_S = 1.0 / dx.STATE_RATE_HZ
+#: wall seconds after a START by name that a dwell keeps the usual pace unless a status read has seen the job
+#: running (ControllerState.run_seen): a job polled by nobody still gets its faster dwell
+DWELL_UNSEEN_WALL_S = 0.05
 
 
 class Instants(Protocol):
@@ -183,7 +186,8 @@ class StateClock:
             return self.dt, self.time_scale
         with self._lock:
             left = self.interpreter.dwell_remaining()
-        if left is None or left < 2 * self.dt:
+            seen = self.s.run_seen or time.monotonic() - self.s.started_wall_s >= DWELL_UNSEEN_WALL_S
+        if left is None or left < 2 * self.dt or not seen:
             return self.dt, self.time_scale
         ticks = min(self._dwell_ticks, int(left / TICK_S))
         return TICK_S * ticks, self.dwell_time_scale
