@@ -337,3 +337,39 @@ def test_a_bad_heights_message_pauses_its_layer_and_records_nothing(tmp_path, fo
     seq2 = Sequencer(store, Plan(), ctl, Daemon(), SETTINGS, lambda i, pl, v: Written(i))
     assert seq2.run() == "complete"
     assert ctl.started == ["P_L000", "P_L001", "P_L002"]
+
+
+def test_a_fixed_wait_job_goes_with_its_layers_upload_and_runs_as_uploaded(tmp_path):
+    """arcloop's interpass wait is known when the layer's job is written: it goes over the same upload as the
+    weld and camera jobs, and is not sent again before it runs; a wait job whose text differs from what the
+    layer uploaded (a rule that writes it only when it runs) is uploaded before it runs."""
+    from arcloop.control.wait import InterpassWait
+
+    class Store:
+        def event(self, *a, **k):
+            pass
+
+    def wait_job(i, seconds):
+        w = Written(i)
+        w.main = f"P_W{i:03d}"
+        w.files = {f"{w.main}.JBI": _job_text(w.main)}
+        return w
+
+    store, ctl = _store(tmp_path), Controller()
+    seq = Sequencer(store, Plan(), ctl, Daemon(), SETTINGS, lambda i, pl, v: Written(i, camera=True),
+                    before_weld=InterpassWait(60.0, wait_job, Store()))
+    assert seq.run() == "complete"
+    assert ctl.uploaded == [["P_C000.JBI", "P_L000.JBI"], ["P_C001.JBI", "P_L001.JBI", "P_W001.JBI"],
+                            ["P_C002.JBI", "P_L002.JBI", "P_W002.JBI"]]
+    assert ctl.started == ["P_C000", "P_L000", "P_C001", "P_W001", "P_L001", "P_C002", "P_W002", "P_L002"]
+
+    # a rule without prepare(): its job is uploaded when it runs
+    def late(i, run):
+        if i > 0:
+            run(i, wait_job(i, 5.0), "interpass wait")
+
+    (tmp_path / "b").mkdir()
+    store2, ctl2 = _store(tmp_path / "b"), Controller()
+    assert Sequencer(store2, Plan(), ctl2, Daemon(), SETTINGS, lambda i, pl, v: Written(i),
+                     before_weld=late).run() == "complete"
+    assert ctl2.uploaded == [["P_L000.JBI"], ["P_L001.JBI"], ["P_W001.JBI"], ["P_L002.JBI"], ["P_W002.JBI"]]

@@ -27,10 +27,21 @@ class InterpassWait:
         self.dwell_job = dwell_job
         self.store = store
         self.then = then     #: another rule after this one (the process's IR rule)
+        self._prepared: tuple[int, Any] | None = None
+
+    def prepare(self, i: int) -> Any | None:
+        """The wait job this rule will run before layer ``i`` (None: none), written now so that the layer's
+        upload can carry it; :meth:`__call__` runs this same job."""
+        if not (i > 0 and self.seconds > 0):
+            return None
+        if self._prepared is None or self._prepared[0] != i:
+            self._prepared = (i, self.dwell_job(i, self.seconds))
+        return self._prepared[1]
 
     def __call__(self, i: int, run: JobRunner) -> None:
-        if i > 0 and self.seconds > 0:
-            run(i, self.dwell_job(i, self.seconds), "interpass wait")
+        job = self.prepare(i)
+        if job is not None:
+            run(i, job, "interpass wait")
             self.store.event("interpass", f"layer {i}: waited {self.seconds:g} s (controller arcloop)", layer=i,
                              data={"waited_s": self.seconds, "rule": "arcloop"})
         if self.then is not None:

@@ -152,6 +152,7 @@ class Sequencer:
         #: heights messages refused at the boundary (arcloop.loop.heights_check); each paused its layer
         self.bad_messages = 0
         self._stop_requested = False
+        self._uploaded: dict[str, str] = {}   #: the files of the layer's upload (name -> text)
 
     # ---- Ctrl-C: finish the layer in progress, then stop --------------------------------
     def request_stop(self, *_: object) -> None:
@@ -215,8 +216,10 @@ class Sequencer:
         return verdict
 
     def run_extra_job(self, i: int, written: WrittenJob, what: str) -> JobVerdict:
-        """Uploads and runs a job of layer ``i`` that is not its weld job (a wait), verified like every job."""
-        self.controller.upload(written.files)
+        """Uploads and runs a job of layer ``i`` that is not its weld job (a wait), verified like every job; a
+        job the layer's upload already carried, text for text, is not sent again."""
+        if any(self._uploaded.get(f) != text for f, text in written.files.items()):
+            self.controller.upload(written.files)
         return self._run_job(i, written.main, written, what, watch_streams=False)
 
     # ---- one layer -----------------------------------------------------------------------
@@ -237,7 +240,13 @@ class Sequencer:
             dh_target, v, info = self.speeds(i, pl)
             written = self.write_job(i, pl, v)  # validated, or raises: nothing is sent
             self.store.write_job(i, dh_target, v, info, written.main, "".join(written.files.values()))
-            self.controller.upload(written.files)
+            # the jobs the interpass rule will run before the weld, when it knows them now (a fixed wait),
+            # go over the same FTP login (each login and its exchanges cost ~25 ms on the twin)
+            prepare = getattr(self.before_weld, "prepare", None)
+            extra = prepare(i) if prepare is not None else None
+            files = {**(extra.files if extra is not None else {}), **written.files}
+            self.controller.upload(files)
+            self._uploaded = files
             camera_job = getattr(written, "camera_job", None)
             if camera_job:
                 # Before the daemon is armed: it takes the next job it sees running as the layer's.
