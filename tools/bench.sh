@@ -23,6 +23,8 @@ echo "== Speed-profile optimizer vs NLopt, SciPy L-BFGS-B, OSQP (bench/speed_opt
 PYTHONPATH=python/supervisor $PY bench/speed_optimizer_bench.py
 echo "== Twin renderer and plant (bench/twin_bench.py)"
 $PY bench/twin_bench.py
+echo "== The twin's CPU per camera frame, the core's path vs the NumPy reference path (bench/twin_frame_bench.py)"
+$PY bench/twin_frame_bench.py
 echo "== Twin clock, state packet and per-layer protocol vs the previous code path (bench/twin_clock_bench.py)"
 $PY bench/twin_clock_bench.py
 echo "== One 10-layer twin build: CPU seconds per process and the speed-up (bench/build_cpu.py)"
