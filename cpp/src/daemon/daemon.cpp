@@ -109,6 +109,10 @@ void Daemon::WatchHses() {
 }
 
 namespace {
+// How long (wall s) a twin frame waits for room in the frame queue before it is dropped: a frame loop
+// stalled longer than this is a daemon in trouble, and the drop is counted as before.
+constexpr double kTwinFrameWaitS = 1.0;
+
 // What cell check and an operator need of the GigE Vision camera: which device, what it streams, gaps.
 nlohmann::json GenicamStatus(const GenicamSource& g) {
   const GenicamStats st = g.stats();
@@ -221,7 +225,11 @@ void Daemon::StartMeasurement() {
       }
       last_frame_index_ = static_cast<std::int64_t>(h.frame_index);
       last_frame_ns_ = h.timestamp_ns;
-      monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index));
+      // The twin's frames can wait (its clock stands still while its publication blocks): a full queue
+      // waits for the frame loop, up to kTwinFrameWaitS, instead of dropping a frame a cell's camera, at
+      // its real rate, would never have overrun the daemon with.
+      monitor_->queue().Push(pixels, h.timestamp_ns * 1e-9, static_cast<std::int64_t>(h.frame_index),
+                             kTwinFrameWaitS);
       if (preview_pub_ && preview_count_++ % preview_every_ == 0 && preview_pub_->Put(s.payload))
         previews_.fetch_add(1, std::memory_order_relaxed);
     });

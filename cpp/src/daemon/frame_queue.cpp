@@ -13,11 +13,22 @@ FrameQueue::FrameQueue(int capacity, DropPolicy policy) : slots_(static_cast<siz
 
 int FrameQueue::size() const { return static_cast<int>(tail_.load() - head_.load()); }
 
-bool FrameQueue::Push(const cv::Mat& image, double t_s, std::int64_t index) {
+bool FrameQueue::Push(const cv::Mat& image, double t_s, std::int64_t index, double wait_s) {
   const std::uint64_t cap = slots_.size();
   std::uint64_t tail = tail_.load(std::memory_order_relaxed);
+  // seq_cst on head_ and space_waiters_ here and in Release: neither side can miss the other's update
+  const auto full = [&] { return tail - head_.load() >= cap - 1; };
+  if (wait_s > 0.0 && full()) {
+    waited_.fetch_add(1, std::memory_order_relaxed);
+    space_waiters_.fetch_add(1);
+    {
+      std::unique_lock<std::mutex> lock(space_mu_);
+      space_cv_.wait_for(lock, std::chrono::duration<double>(wait_s), [&] { return !full(); });
+    }
+    space_waiters_.fetch_sub(1);
+  }
   // One slot is kept free so the consumer's current frame is never overwritten.
-  if (tail - head_.load(std::memory_order_acquire) >= cap - 1) {
+  if (full()) {
     // Full: only the consumer may move head_, so the new frame is the one dropped (under
     // kLatestOnly the consumer skips the backlog as soon as it looks).
     dropped_.fetch_add(1, std::memory_order_relaxed);
@@ -62,6 +73,13 @@ const Frame* FrameQueue::WaitFront(double timeout_s) {
   return Front();
 }
 
-void FrameQueue::Release() { head_.fetch_add(1, std::memory_order_release); }
+void FrameQueue::Release() {
+  head_.fetch_add(1);
+  if (space_waiters_.load() > 0) {
+    // the lock orders this notify after the waiter's check of the head (no lost wake-up)
+    std::lock_guard<std::mutex> lock(space_mu_);
+    space_cv_.notify_one();
+  }
+}
 
 }  // namespace arcloop::daemon

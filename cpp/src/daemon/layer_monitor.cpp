@@ -431,6 +431,7 @@ nlohmann::json LayerMonitor::Stats() const {
   return {{"frames_in", queue_.pushed() + queue_.dropped()},
           {"frames_processed", frames_processed_.load()},
           {"frames_dropped", queue_.dropped()},
+          {"frames_waited_for_room", queue_.waited()},
           {"detections", detections_.load()},
           {"heights", heights_ok_.load()},
           {"no_segment", no_segment_.load()},

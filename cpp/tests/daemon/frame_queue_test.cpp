@@ -56,6 +56,39 @@ TEST(FrameQueue, ReusesSlotBuffersForSameSizedFrames) {
   EXPECT_EQ(q.Front()->image.data, data);
 }
 
+TEST(FrameQueue, AFullQueueWaitsForTheConsumerWhenTheSourceCanWait) {
+  // the twin's camera over Zenoh: a full queue waits (the twin's clock stands still) instead of dropping
+  FrameQueue q(4, DropPolicy::kDropNewest);
+  for (int i = 0; i < 3; ++i) ASSERT_TRUE(q.Push(Frame16(i), 0, i, 1.0));
+  EXPECT_EQ(q.waited(), 0);
+  std::thread consumer([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(60));
+    q.Release();   // frame 0 done: one slot frees
+  });
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_TRUE(q.Push(Frame16(3), 0, 3, 2.0));
+  const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  consumer.join();
+  EXPECT_GE(waited_s, 0.05);
+  EXPECT_LT(waited_s, 1.5);                 // woken by the release, not by the timeout
+  EXPECT_EQ(q.waited(), 1);
+  EXPECT_EQ(q.dropped(), 0);
+  for (int i = 1; i <= 3; ++i) {
+    ASSERT_NE(q.Front(), nullptr);
+    EXPECT_EQ(q.Front()->index, i);
+    q.Release();
+  }
+  // nobody consumes: the wait ends at its bound and the frame is dropped (counted), as without a wait
+  for (int i = 4; i < 7; ++i) ASSERT_TRUE(q.Push(Frame16(i), 0, i));
+  const auto t1 = std::chrono::steady_clock::now();
+  EXPECT_FALSE(q.Push(Frame16(7), 0, 7, 0.05));
+  EXPECT_GE(std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count(), 0.045);
+  EXPECT_EQ(q.dropped(), 1);
+  EXPECT_EQ(q.waited(), 2);
+  EXPECT_FALSE(q.Push(Frame16(8), 0, 8));    // no wait asked: dropped at once
+  EXPECT_EQ(q.waited(), 2);
+}
+
 TEST(FolderSource, PlaysFramesInNameOrderAndRejectsEmptyFolders) {
   const auto dir = std::filesystem::temp_directory_path() / ("arcloop_frames_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);

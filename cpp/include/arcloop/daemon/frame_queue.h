@@ -32,8 +32,11 @@ class FrameQueue {
   FrameQueue(const FrameQueue&) = delete;
   FrameQueue& operator=(const FrameQueue&) = delete;
 
-  /// Producer: copies `image` into a slot. False when the frame was dropped (counted).
-  bool Push(const cv::Mat& image, double t_s, std::int64_t index);
+  /// Producer: copies `image` into a slot. False when the frame was dropped (counted). With
+  /// `wait_s` > 0 a full queue first waits up to that long (wall s) for the consumer to free a slot:
+  /// for a source whose frames can wait (the twin's camera over Zenoh, whose clock then stands still:
+  /// backpressure instead of a drop); a camera on a wire never waits (0, the default).
+  bool Push(const cv::Mat& image, double t_s, std::int64_t index, double wait_s = 0.0);
   /// Wakes a consumer blocked in WaitFront.
   void Notify();
   /// Consumer: like Front, waiting up to timeout_s for a frame.
@@ -45,6 +48,8 @@ class FrameQueue {
 
   long pushed() const { return pushed_.load(); }
   long dropped() const { return dropped_.load(); }
+  /// Pushes that found the queue full and waited for a slot (Push's wait_s), dropped or not.
+  long waited() const { return waited_.load(); }
   int size() const;
   int capacity() const { return static_cast<int>(slots_.size()); }
 
@@ -56,9 +61,14 @@ class FrameQueue {
   std::atomic<std::uint64_t> tail_{0};
   std::atomic<long> pushed_{0};
   std::atomic<long> dropped_{0};
+  std::atomic<long> waited_{0};
   // Only to sleep while empty: the producer notifies without holding it long (try-lock).
   std::mutex wait_mu_;
   std::condition_variable wait_cv_;
+  // Only for a producer waiting for a free slot (Push's wait_s); Release notifies while one waits.
+  std::atomic<int> space_waiters_{0};
+  std::mutex space_mu_;
+  std::condition_variable space_cv_;
 };
 
 }  // namespace arcloop::daemon
