@@ -142,6 +142,7 @@ class LiveSession:
         """The live server (unless disabled) and the recording; a live server that cannot start (port in use)
         is logged and left out: the build goes on, recorded."""
         import foxglove
+        from foxglove.mcap import MCAPWriteOptions
 
         from arcloop.live.foxglove_sink import FoxglovePublisher
 
@@ -153,7 +154,11 @@ class LiveSession:
             sess._contexts.append(ctx)
             sess.recording = recording_path(out)
             sess._tmp = out / f".{sess.recording.name}.tmp"
-            sess._writer = foxglove.open_mcap(str(sess._tmp), allow_overwrite=True, context=ctx)
+            # zstd in the logging thread: the default's compression threads made the log call that closed a
+            # chunk wait for them with the GIL held (25 ms stalls of the whole supervisor) and took a third
+            # more CPU for the same file (docs/benchmarks.md, the recording)
+            sess._writer = foxglove.open_mcap(str(sess._tmp), allow_overwrite=True, context=ctx,
+                                              writer_options=MCAPWriteOptions(compression_threads=0))
             pub = FoxglovePublisher(ctx)
             sess._publishers["record"] = pub
             # deeper than the live queue: a recording should lose nothing a loaded host can catch up on

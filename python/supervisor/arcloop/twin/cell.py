@@ -684,13 +684,13 @@ class TwinCell:
                              surface: np.ndarray | None) -> float | None:
         """The plant's true surface where the torch is along segment ``seg`` (its samples interpolated at the
         torch's projection onto the segment's chord in the part frame), None when that cannot be said."""
-        n = self.plan.n_segments
-        if surface is None or layer is None or not (0 <= layer < len(self._p_P)) or self._p_P.shape[1] < n + 1:
+        chord = self._chord(layer, surface)
+        if chord is None:
             return None
-        sps = surface.size // n
+        sps = surface.size // self.plan.n_segments
         R_PW, p_PW = rigid_inverse(X_WP)
         p = R_PW @ X_WT[:3, 3] + p_PW
-        a, b = self._p_P[layer, seg], self._p_P[layer, seg + 1]
+        a, b = chord[seg], chord[seg + 1]
         ab = b - a
         den = float(ab @ ab)
         frac = min(max(float((p - a) @ ab) / den, 0.0), 1.0) if den > 0 else 0.5
