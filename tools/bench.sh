@@ -25,6 +25,8 @@ echo "== Twin renderer and plant (bench/twin_bench.py)"
 $PY bench/twin_bench.py
 echo "== The twin's CPU per camera frame, the core's path vs the NumPy reference path (bench/twin_frame_bench.py)"
 $PY bench/twin_frame_bench.py
+echo "== The recording's writer options: CPU, longest log call, file size (bench/recording_bench.py)"
+$PY bench/recording_bench.py
 echo "== Twin clock, state packet and per-layer protocol vs the previous code path (bench/twin_clock_bench.py)"
 $PY bench/twin_clock_bench.py
 echo "== One 10-layer twin build: CPU seconds per process and the speed-up (bench/build_cpu.py)"

@@ -154,9 +154,9 @@ class LiveSession:
             sess._contexts.append(ctx)
             sess.recording = recording_path(out)
             sess._tmp = out / f".{sess.recording.name}.tmp"
-            # zstd in the logging thread: the default's compression threads made the log call that closed a
-            # chunk wait for them with the GIL held (25 ms stalls of the whole supervisor) and took a third
-            # more CPU for the same file (docs/benchmarks.md, the recording)
+            # zstd in the logging thread: with the default's compression threads the log call that closes a
+            # chunk waits for them with the GIL held (19-26 ms stalls of the whole supervisor, against 1-5 ms)
+            # and the same file takes 12-34 % more CPU (bench/recording_bench.py, docs/benchmarks.md)
             sess._writer = foxglove.open_mcap(str(sess._tmp), allow_overwrite=True, context=ctx,
                                               writer_options=MCAPWriteOptions(compression_threads=0))
             pub = FoxglovePublisher(ctx)
