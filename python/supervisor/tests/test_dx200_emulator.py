@@ -573,8 +573,8 @@ def test_a_wait_job_run_again_is_seen_running_every_time(tmp_path):
             verdicts = [watch_job(c, "PART_W001", end, timeout_s=10.0) for _ in range(6)]
             assert all(v.ok for v in verdicts), [v.as_dict() for v in verdicts]
             assert [v.evidence for v in verdicts[1:]] == ["running seen"] * 5
-            # each wait's 10 s, and each START's first step and stop on the controller's 4 ms grid
-            assert 60.0 <= emu.sim_time < 60.0 + 6 * 0.1
+            # each wait's 10 s, and per job at most a few clock steps (52 ms at 100x) past its start and end
+            assert 60.0 <= emu.sim_time < 60.0 + 6 * 0.3
             # a first poll late by 20 ms of wall (a loaded host): the wait still runs at the usual pace (10 s at
             # 100x: 0.1 s), so the poll sees it running; the faster dwell (1 ms) would have ended it unseen
             for _ in range(3):
