@@ -551,7 +551,7 @@ def test_motion_arc_time_counts_motion_and_arc_not_the_dwell(tmp_path, layer):
         assert emu.sim_time >= motion + dwell - 1e-6
 
 
-def test_a_wait_job_run_again_is_seen_running_every_time(tmp_path):
+def test_a_wait_job_run_again_is_seen_running_every_time(tmp_path, monkeypatch):
     """The IR interpass rule runs one wait job (a TIMER, nothing else) again and again: its cursor already
     stands on the job's END at every START after the first, so only seeing it run proves it ran. The dwell
     clock keeps the usual pace until a status read has seen the job running: at time scale 100 and a dwell
@@ -576,7 +576,11 @@ def test_a_wait_job_run_again_is_seen_running_every_time(tmp_path):
             # each wait's 10 s, and per job at most a few clock steps (52 ms at 100x) past its start and end
             assert 60.0 <= emu.sim_time < 60.0 + 6 * 0.3
             # a first poll late by 20 ms of wall (a loaded host): the wait still runs at the usual pace (10 s at
-            # 100x: 0.1 s), so the poll sees it running; the faster dwell (1 ms) would have ended it unseen
+            # 100x: 0.1 s), so the poll sees it running; the faster dwell (1 ms) would have ended it unseen. The
+            # unseen bound held off meanwhile, so a test process slept longer than it by its host still tests this
+            from arcloop.twin.dx200 import state_stream
+
+            monkeypatch.setattr(state_stream, "DWELL_UNSEEN_WALL_S", 5.0)
             for _ in range(3):
                 c.start("PART_W001")
                 time.sleep(0.02)
@@ -586,6 +590,7 @@ def test_a_wait_job_run_again_is_seen_running_every_time(tmp_path):
                     time.sleep(0.002)
                 q = c.rjseq()
                 assert (q.job, q.line) == ("PART_W001", end)
+            monkeypatch.undo()
             # nobody polls: the usual pace for DWELL_UNSEEN_WALL_S, then the dwell's (60 s: 0.6 s at 100x alone)
             long = write_dwell_job("PART_W002", 60.0)
             c.upload_job("PART_W002.JBI", long.files["PART_W002.JBI"])
