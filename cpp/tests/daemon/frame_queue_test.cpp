@@ -61,11 +61,11 @@ TEST(FrameQueue, AFullQueueWaitsForTheConsumerWhenTheSourceCanWait) {
   FrameQueue q(4, DropPolicy::kDropNewest);
   for (int i = 0; i < 3; ++i) ASSERT_TRUE(q.Push(Frame16(i), 0, i, 1.0));
   EXPECT_EQ(q.waited(), 0);
+  const auto t0 = std::chrono::steady_clock::now();   // before the consumer starts: it releases >= 60 ms on
   std::thread consumer([&] {
     std::this_thread::sleep_for(std::chrono::milliseconds(60));
     q.Release();   // frame 0 done: one slot frees
   });
-  const auto t0 = std::chrono::steady_clock::now();
   EXPECT_TRUE(q.Push(Frame16(3), 0, 3, 2.0));
   const double waited_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   consumer.join();
