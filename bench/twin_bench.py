@@ -52,6 +52,15 @@ def main() -> None:
     tp = median_time(lambda: r.draw(bg, b64, "python"), 200)
     print(f"drawing (3 blobs: part glow, arc core + halo, one spatter): C++ {tc * 1e6:.0f} us; baseline, NumPy "
           f"{tp * 1e6:.0f} us -> {tp / tc:.1f}x")
+    # the twin cell's path: drawn straight into the frame message on a held background, only in the blobs'
+    # box, against drawing the whole frame and encoding it (the path before)
+    from arcloop.bus.frames import encode_frame
+
+    table = np.asarray(blobs, float)
+    tm = median_time(lambda: r._raster.render_message(0, table, 1, 2, 3, 4, 1), 2000)
+    te = median_time(lambda: encode_frame(r._raster.render(bg, table, 65535.0), 1, 2, 3, 4, 1), 2000)
+    print(f"drawing into the frame message (the same 3 blobs): {tm * 1e6:.0f} us; baseline, the whole frame drawn, "
+          f"then encoded: {te * 1e6:.0f} us -> {te / tm:.1f}x")
     params = default_plant_params()
     plant = Plant(params, 50, np.pi)
     v = np.linspace(5, 9, 50)

@@ -51,7 +51,6 @@ TwinArcPoint TwinArcScene::Compute(const Eigen::VectorXd& q_robot, const Eigen::
       double under = 0.0;
       if (SurfaceUnder(*surface, segment, X_PW * p_T, &under)) h = under;
     }
-    out.surface = h;
     const double target = h + above;
     // Newton on the axis for the point whose flattened height is the target; the derivative by central
     // differences (the reference's steps and stopping rules, so both find the same point)
@@ -64,8 +63,6 @@ TwinArcPoint TwinArcScene::Compute(const Eigen::VectorXd& q_robot, const Eigen::
       if (std::abs(d) < 1e-9) break;
       s -= r / d;
     }
-    out.axis_s = s;
-    out.axis_slope = d;
     p_W = p_T + s * z_T;
     if (mirror && std::abs(d) > 1e-9) {
       out.has_mirror = true;

@@ -440,27 +440,39 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
   const Eigen::Isometry3d X_B_target = d.X_WB.inverse() * X_W_target;
   const KDL::Frame target = ToKdl(X_B_target);
   const KDL::Chain& chain = frame == ToolFrame::kTool ? d.chain_tool : d.chain_flange;
-  // Weights: 1 mm of position counts like 0.01 rad of rotation (sqrt weights per KDL).
   KDL::JntArray q_init(n), q_out(n);
   KDL::ChainJntToJacSolver jac_solver(chain);
   KDL::Jacobian jac(n);
+  // A candidate's joints wrapped towards the seed and into the limits, its pose error, and whether it
+  // reached the target and lies within the limits.
+  struct Candidate {
+    Eigen::VectorXd q;
+    double pos = 0.0, rot = 0.0;
+    bool reached = false, inside = false;
+  };
+  const auto evaluate = [&](const Eigen::VectorXd& q_raw) {
+    Candidate c;
+    c.q = WrapIntoLimits(q_raw, q_seed, d.limits);
+    PoseError(ToEigen(ChainPose(chain, c.q)), X_B_target, &c.pos, &c.rot);
+    c.reached = c.pos <= options.position_tolerance_mm && c.rot <= options.rotation_tolerance_rad;
+    c.inside = WithinLimits(model, m, c.q);
+    return c;
+  };
   {
     // A seed within a millimetre of the target (a path followed tick by tick: the twin's TCP-linear moves)
     // needs no global solver: Newton from the seed, the LMA solver only when that does not reach it.
     q_out.data = q_seed;
     const int steps = NewtonSteps(chain, jac_solver, jac, X_B_target, q_out, 8);
     if (steps >= 0) {
-      const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
-      double pos, rot;
-      PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);
-      if (pos <= options.position_tolerance_mm && rot <= options.rotation_tolerance_rad &&
-          WithinLimits(model, m, q)) {
-        result.q = q;
-        result.info = IkInfo{IkStatus::kSolved, 1, steps, pos, rot};
+      const Candidate c = evaluate(q_out.data);
+      if (c.reached && c.inside) {
+        result.q = c.q;
+        result.info = IkInfo{IkStatus::kSolved, 1, steps, c.pos, c.rot};
         return result;
       }
     }
   }
+  // Weights: 1 mm of position counts like 0.01 rad of rotation (sqrt weights per KDL).
   Eigen::Matrix<double, 6, 1> L;
   L << 1.0, 1.0, 1.0, 100.0, 100.0, 100.0;
   KDL::ChainIkSolverPos_LMA solver(chain, L, 1e-3 * options.position_tolerance_mm, options.max_iterations, 1e-15);
@@ -484,25 +496,21 @@ IkResult InverseKinematics(const CellModel& model, Machine m, const Eigen::Isome
     solver.CartToJnt(q_init, target, q_out);
     // KDL's rotation error is computed through acos (noisy below ~1e-8 rad): finish with Newton steps.
     NewtonSteps(chain, jac_solver, jac, X_B_target, q_out, 4);
-    const Eigen::VectorXd q = WrapIntoLimits(q_out.data, q_seed, d.limits);
-    double pos, rot;
-    PoseError(ToEigen(ChainPose(chain, q)), X_B_target, &pos, &rot);
-    const bool reached = pos <= options.position_tolerance_mm && rot <= options.rotation_tolerance_rad;
-    const bool inside = WithinLimits(model, m, q);
+    const Candidate c = evaluate(q_out.data);
     // Prefer: reached and inside, then reached, then the smallest error.
-    const double score = (reached && inside) ? -1.0 : reached ? 0.0 : pos + 100.0 * rot + 1.0;
+    const double score = (c.reached && c.inside) ? -1.0 : c.reached ? 0.0 : c.pos + 100.0 * c.rot + 1.0;
     if (score < best_score) {
       best_score = score;
-      best.q = q;
+      best.q = c.q;
       best.info.attempts = attempt + 1;
       best.info.iterations = solver.lastNrOfIter;
-      best.info.position_error_mm = pos;
-      best.info.rotation_error_rad = rot;
-      best.info.status = (reached && inside) ? IkStatus::kSolved
-                         : reached           ? IkStatus::kOutsideLimits
-                                             : IkStatus::kNotConverged;
+      best.info.position_error_mm = c.pos;
+      best.info.rotation_error_rad = c.rot;
+      best.info.status = (c.reached && c.inside) ? IkStatus::kSolved
+                         : c.reached             ? IkStatus::kOutsideLimits
+                                                 : IkStatus::kNotConverged;
     }
-    if (reached && inside) break;
+    if (c.reached && c.inside) break;
   }
   return best;
 }

@@ -90,9 +90,6 @@ ARCLOOP_PYBIND(ir_rasterizer) {
           [](IrRasterizer& r, std::size_t background, py::array_t<double, py::array::c_style | py::array::forcecast> blobs,
              std::int64_t timestamp_ns, std::uint64_t frame_index, std::int32_t job_line, std::int32_t layer,
              int flags) {
-            if (background >= r.background_count())
-              throw arcloop::InvalidArgument("background " + std::to_string(background) + ": " +
-                                             std::to_string(r.background_count()) + " held (set_backgrounds)");
             arcloop::IrBlob stack[kStackBlobs];
             std::vector<IrBlob> heap;
             std::size_t n = 0;
@@ -115,7 +112,10 @@ ARCLOOP_PYBIND(ir_rasterizer) {
             h.layer = layer;
             arcloop::WriteFrameHeader(h, p);
             // the pixels follow the 40-byte header: 2-byte aligned in a bytes object's buffer
-            r.RenderOn(background, table, n, reinterpret_cast<std::uint16_t*>(p + arcloop::kFrameHeaderSize), pixels);
+            if (r.RenderOn(background, table, n, reinterpret_cast<std::uint16_t*>(p + arcloop::kFrameHeaderSize),
+                           pixels) != arcloop::IrRasterStatus::kOk)
+              throw arcloop::InvalidArgument("background " + std::to_string(background) + ": " +
+                                             std::to_string(r.background_count()) + " held (set_backgrounds)");
             return out;
           },
           py::arg("background"), py::arg("blobs"), py::arg("timestamp_ns"), py::arg("frame_index"),

@@ -76,12 +76,12 @@ ARCLOOP_PYBIND(twin_arc_scene) {
                                                           fallback_height, mirror);
             py::object m_C = py::none();
             if (p.has_mirror) m_C = py::cast(Eigen::Vector3d(p.p_C_mirror));
-            return py::make_tuple(Eigen::Vector3d(p.p_C), m_C, p.axis_s, p.axis_slope);
+            return py::make_tuple(Eigen::Vector3d(p.p_C), m_C);
           },
           py::arg("q_robot"), py::arg("q_station"), py::arg("q_camera"), py::arg("X_FC"), py::arg("arc"),
           py::arg("above"), py::arg("segment"), py::arg("surface"), py::arg("chord"), py::arg("closed"),
           py::arg("fallback_height"), py::arg("mirror"),
-          "(p_C, p_C_mirror or None, s, slope): the arc's bright centre in the camera frame (mm; the TCP when "
-          "not arc), its mirror about the surface when asked, and where it sits on the torch axis. surface: the "
+          "(p_C, p_C_mirror or None): the arc's bright centre in the camera frame (mm; the TCP when not arc) and "
+          "its mirror about the surface when asked. surface: the "
           "layer's true heights (M,) over chord (N + 1, 3) points in P, or None (then fallback_height).");
 }

@@ -81,6 +81,6 @@ def test_the_core_arc_scene_refuses_bad_input(cell):
     with pytest.raises(ValueError, match="axis_dir must not be zero"):
         core.TwinArcScene(cell.model, np.eye(4), np.zeros(3), np.zeros(3), 0.1, 4.0)
     # a joint vector of the wrong size: NaNs, no throw (the per-frame path)
-    p, m, _, _ = cell._arc_scene.compute(np.zeros(5), np.zeros(2), np.zeros(6), np.eye(4), False, 1.0, 0, None,
+    p, m = cell._arc_scene.compute(np.zeros(5), np.zeros(2), np.zeros(6), np.eye(4), False, 1.0, 0, None,
                                          None, False, 5.0, False)
     assert np.isnan(p).all() and m is None

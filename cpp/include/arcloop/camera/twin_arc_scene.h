@@ -32,9 +32,6 @@ struct TwinArcPoint {
   Eigen::Vector3d p_C = Eigen::Vector3d::Zero();        // the arc's bright centre (the TCP when no arc)
   bool has_mirror = false;
   Eigen::Vector3d p_C_mirror = Eigen::Vector3d::Zero();  // the arc mirrored about the surface (the pool)
-  double axis_s = 0.0;       // the centre's distance along the torch axis from the TCP (mm)
-  double axis_slope = -1.0;  // d(flattened height)/ds there (the Newton's last derivative)
-  double surface = 0.0;      // the height the centre stands above (mm): the surface or the fallback
 };
 
 class TwinArcScene {

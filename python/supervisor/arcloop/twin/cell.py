@@ -655,10 +655,8 @@ class TwinCell:
         surface is unknown), else the TCP. :meth:`_arc_point_reference` is the same in NumPy."""
         chord = self._chord(layer, surface) if on_surface else None
         fallback = float(heights[seg]) if on_surface else 0.0
-        p_C, p_C_mirror, _, _ = self._arc_scene.compute(
-            rq, sq, cq, X_FC, on_surface, above, -1 if seg is None else int(seg), surface if chord is not None else None,
-            chord, bool(self.plant.closed), fallback, self.truth.scene.reflection > 0)
-        return p_C, p_C_mirror
+        return self._arc_scene.compute(rq, sq, cq, X_FC, on_surface, above, -1 if seg is None else int(seg), surface,
+                                       chord, bool(self.plant.closed), fallback, self.truth.scene.reflection > 0)
 
     def _arc_point_reference(self, rq: np.ndarray, sq: np.ndarray, cq: np.ndarray, X_FC: np.ndarray,
                              on_surface: bool, above: float, layer: int | None, seg: int | None,
