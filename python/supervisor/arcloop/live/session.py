@@ -49,6 +49,15 @@ class LiveOptions:
         return s.preview_every_for(s.enabled, self.record)
 
 
+def recording_writer_options() -> Any:
+    """The recording's MCAP writer options: zstd in the logging thread. With the SDK's default compression
+    threads the log call that closes a chunk waits for them with the GIL held (38 ms stalls of the whole
+    supervisor, against 10 ms) and the same file takes 43 % more CPU (bench/recording_bench.py)."""
+    from foxglove.mcap import MCAPWriteOptions
+
+    return MCAPWriteOptions(compression_threads=0)
+
+
 def recording_path(out: Path) -> Path:
     """build.mcap, or the first free build.resumeN.mcap when a run already recorded one (whole, or the
     ``.tmp`` a crashed run left: that is kept, it is the only record of its layers)."""
@@ -142,7 +151,6 @@ class LiveSession:
         """The live server (unless disabled) and the recording; a live server that cannot start (port in use)
         is logged and left out: the build goes on, recorded."""
         import foxglove
-        from foxglove.mcap import MCAPWriteOptions
 
         from arcloop.live.foxglove_sink import FoxglovePublisher
 
@@ -154,11 +162,8 @@ class LiveSession:
             sess._contexts.append(ctx)
             sess.recording = recording_path(out)
             sess._tmp = out / f".{sess.recording.name}.tmp"
-            # zstd in the logging thread: with the default's compression threads the log call that closes a
-            # chunk waits for them with the GIL held (19-26 ms stalls of the whole supervisor, against 1-5 ms)
-            # and the same file takes 12-34 % more CPU (bench/recording_bench.py, docs/benchmarks.md)
             sess._writer = foxglove.open_mcap(str(sess._tmp), allow_overwrite=True, context=ctx,
-                                              writer_options=MCAPWriteOptions(compression_threads=0))
+                                              writer_options=recording_writer_options())
             pub = FoxglovePublisher(ctx)
             sess._publishers["record"] = pub
             # deeper than the live queue: a recording should lose nothing a loaded host can catch up on
