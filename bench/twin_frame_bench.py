@@ -30,6 +30,8 @@ from arcloop.config.cell import load_cell_config  # noqa: E402
 from arcloop.config.process import load_process  # noqa: E402
 from arcloop.dx200.client import Dx200Client  # noqa: E402
 from arcloop.inform import WriterConfig, layer_job_from_plan, write_layer_job  # noqa: E402
+from arcloop.loop.job_watch import watch_job  # noqa: E402
+from arcloop.loop.sequencer import end_line_of  # noqa: E402
 from arcloop.plan import planner  # noqa: E402
 from arcloop.twin.cell import TwinCell, TwinSettings  # noqa: E402
 from arcloop.twin.plant import default_plant_params  # noqa: E402
@@ -46,18 +48,15 @@ def one_run(plan, cfg, layer: int, renderer: str, state_to: tuple[str, int]) -> 
         with Dx200Client("127.0.0.1", cell.emu.ports["command_port"], cell.emu.ports["ftp_port"],
                          ftp_user=cfg.controller.ftp_user, ftp_password=cfg.controller.ftp_password,
                          timeout_s=10.0) as c:
-            for f, text in written.files.items():
-                c.upload_job(f, text)
-            c.svon(True)
+            c.upload_jobs(written.files)
             t0, sim0 = time.process_time(), cell.emu.sim_time
             taken0 = cell.renderer.index
-            c.start(written.main)
-            deadline = time.monotonic() + 300
-            while not c.rstats().running and time.monotonic() < deadline:
-                time.sleep(0.001)
-            while c.rstats().running and time.monotonic() < deadline:
-                time.sleep(0.05)     # few polls: the clock thread is what is measured
+            # the supervisor's job watch, polling every 50 ms only: the clock thread is what is measured
+            verdict = watch_job(c, written.main, end_line_of(written.files[f"{written.main}.JBI"], written.main),
+                                timeout_s=300.0, poll_s=0.05, fast_s=0.0)
             cpu = time.process_time() - t0
+            if not verdict.ok:
+                raise SystemExit(f"twin_frame_bench: the weld job did not run to its END: {verdict.reason}")
             frames = cell.renderer.index - taken0
             return cpu / max(frames, 1), frames, cell.emu.sim_time - sim0
     finally:
