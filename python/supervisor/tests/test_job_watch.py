@@ -152,3 +152,36 @@ def test_stream_watch_reports_the_stream_that_stopped():
     msg = w(True)
     assert msg is not None and msg.startswith("no camera frames (the camera is lost) reached the daemon for 2.")
     assert StreamWatch(counters, 2.0, clock=clock)(False) is None   # not running: nothing is expected
+
+
+def test_a_wake_brings_the_poll_after_the_end_forward_once():
+    """The weld's wake (the daemon's heights) replaces the sleep between two polls: a True ends that wait at
+    once; after it the watch sleeps its poll_s again (a wake that stays True must not spin the polls)."""
+    clock = FakeClock()
+    waits: list[float] = []
+
+    def wake(s: float) -> bool:
+        waits.append(s)
+        if len(waits) < 3:
+            clock.t += s          # nothing yet: the whole pause passes
+            return False
+        return True               # the heights are in: poll now (no time passes)
+
+    script = Script([(RUN, "P_L012", 5)] * 3 + [(RUN, "P_L012", 50), (RUN, "P_L012", 56), (IDLE, "P_L012", 57)])
+    v = watch_job(script, "P_L012", 57, 60.0, None, poll_s=0.05, clock=clock, sleep=clock.sleep, fast_s=0.0, wake=wake)
+    assert v.ok and v.evidence == "running seen" and v.polls == 6
+    assert waits == [0.05, 0.05, 0.05]              # woken once; the two pauses after it were sleeps
+    assert clock.t == pytest.approx(0.05 * 4)       # 2 whole waits, 0 for the wake, 2 sleeps
+
+
+def test_without_a_wake_the_watch_sleeps_between_polls():
+    clock = FakeClock()
+    slept: list[float] = []
+
+    def sleep(s: float) -> None:
+        slept.append(s)
+        clock.t += s
+
+    v = watch_job(Script([(RUN, "P_L012", 5), (IDLE, "P_L012", 57)]), "P_L012", 57, 60.0, None, poll_s=0.05,
+                  clock=clock, sleep=sleep, fast_s=0.0)
+    assert v.ok and slept == [0.05]

@@ -134,6 +134,11 @@ class DaemonLink:
             self._heights.pop(int(layer.get("layer", -1)), None)
         return self._query(self.keys.daemon_layer, layer, f"layer {layer.get('layer')}")
 
+    def wait_heights(self, layer: int, timeout_s: float) -> bool:
+        """Waits up to ``timeout_s`` for the layer's heights to be published; True once they are in (not taken)."""
+        with self._cond:
+            return self._cond.wait_for(lambda: layer in self._heights, timeout_s)
+
     def heights(self, layer: int, timeout_s: float) -> dict | None:
         """The layer's heights: as published, else asked for (the daemon keeps recent layers)."""
         deadline = time.monotonic() + timeout_s

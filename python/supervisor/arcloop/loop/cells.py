@@ -133,8 +133,13 @@ class ControllerLink:
         for name, text in files.items():
             self.client.upload_job(name, text, replace=True)
 
-    def run_job(self, name: str, end_line: int, timeout_s: float, health: HealthCheck | None = None) -> JobVerdict:
-        return watch_job(self.client, name, end_line, timeout_s, health, poll_s=self.poll_s)
+    def run_job(self, name: str, end_line: int, timeout_s: float, health: HealthCheck | None = None,
+                wake: Callable[[float], bool] | None = None) -> JobVerdict:
+        # A job whose end something else announces (wake: the weld job, by the daemon's heights) needs no fast
+        # polls after its START: they are for the short jobs (a camera move, a wait), and each costs the
+        # controller a request (on the twin, GIL time of its clock thread).
+        return watch_job(self.client, name, end_line, timeout_s, health, poll_s=self.poll_s, wake=wake,
+                         **({"fast_s": 0.0} if wake is not None else {}))
 
     def stop(self) -> dict[str, Any]:
         """HOLD, then servo off, then RSTATS to confirm; every command and reply is returned

@@ -55,14 +55,19 @@ def _hold_reason(flags: set[str]) -> str | None:
 
 def watch_job(client: Any, name: str, end_line: int, timeout_s: float, health: HealthCheck | None = None,
               poll_s: float = 0.02, start_grace_s: float = 2.0, clock: Callable[[], float] = time.monotonic,
-              sleep: Callable[[float], None] = time.sleep, fast_s: float = 0.25, fast_poll_s: float = 0.001) -> JobVerdict:
+              sleep: Callable[[float], None] = time.sleep, fast_s: float = 0.25, fast_poll_s: float = 0.001,
+              wake: Callable[[float], bool] | None = None) -> JobVerdict:
     """Servo on, START ``name``, then poll RSTATS and RJSEQ until the job ends or something goes wrong.
 
     ``end_line``: the line of the job's END instruction (NOP = 0). ``health(running)`` is called every
     poll with whether the controller is running. For the first ``fast_s`` after START the controller is
     polled every ``fast_poll_s``: a short job (a camera move, a wait; the twin runs them up to 100x
     faster) must not end between two polls unseen. Controller exceptions (connection lost, refusals)
-    propagate: the caller stops the robot and pauses on them too."""
+    propagate: the caller stops the robot and pauses on them too.
+
+    ``wake(s)``: instead of the sleep between two polls, waits up to ``s`` and says True when something
+    else saw the job end (the daemon, from the state stream): the next poll comes at once, not up to
+    ``poll_s`` later. Once: after it the polls keep their pace. The verdict is the controller's all the same."""
     from arcloop.dx200.client import Dx200Refused
 
     v = JobVerdict(job=name, ok=False, end_line=end_line)
@@ -133,7 +138,11 @@ def watch_job(client: Any, name: str, end_line: int, timeout_s: float, health: H
             v.reason = f"job {name} did not end within {timeout_s:g} s (still running at line {pos.line})"
             v.was_running = running
             break
-        sleep(fast_poll_s if clock() - t0 < fast_s else poll_s)
+        pause = fast_poll_s if clock() - t0 < fast_s else poll_s
+        if wake is None:
+            sleep(pause)
+        elif wake(pause):
+            wake = None
     v.wall_s = clock() - t0
     return v
 

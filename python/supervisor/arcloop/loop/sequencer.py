@@ -49,8 +49,8 @@ class Controller(Protocol):
 
     def prepare(self) -> None: ...
     def upload(self, files: dict[str, str]) -> None: ...
-    def run_job(self, name: str, end_line: int, timeout_s: float,
-                health: HealthCheck | None = None) -> JobVerdict: ...
+    def run_job(self, name: str, end_line: int, timeout_s: float, health: HealthCheck | None = None,
+                wake: Callable[[float], bool] | None = None) -> JobVerdict: ...
     def stop(self) -> dict[str, Any]: ...
 
 
@@ -203,12 +203,24 @@ class Sequencer:
             return streams(running) if streams is not None else None
         return check
 
+    def _heights_wake(self, i: int) -> Callable[[float], bool] | None:
+        """The job watch's wake for layer ``i``'s weld job: waits up to s for the layer's heights (None: a
+        daemon that cannot say). On a twin at 100x the watch's 20 ms polls were ~10 ms of each layer's wall
+        time after its job ended (docs/benchmarks.md)."""
+        wait = getattr(self.daemon, "wait_heights", None)
+        if wait is None:
+            return None
+        return lambda s: bool(wait(i, s))
+
     def _run_job(self, i: int, name: str, written: WrittenJob, what: str, watch_streams: bool) -> JobVerdict:
         fname = next((f for f in written.files if f.upper() == f"{name.upper()}.JBI"), None)
         if fname is None:
             raise Paused(f"layer {i}: job {name} is not among the layer's files: nothing was started")
         end = end_line_of(written.files[fname], name)
-        verdict = self.controller.run_job(name, end, self.s.job_timeout_s, self._health(watch_streams))
+        # the weld job: the daemon's heights (it saw the job end in the state stream) bring the next poll forward
+        wake = self._heights_wake(i) if watch_streams else None
+        verdict = self.controller.run_job(name, end, self.s.job_timeout_s, self._health(watch_streams),
+                                          **({"wake": wake} if wake is not None else {}))
         self.store.event("job_verdict", f"{what} job {name}: {'ran to its END' if verdict.ok else verdict.reason}",
                          layer=i, data=verdict.as_dict())
         if not verdict.ok:
