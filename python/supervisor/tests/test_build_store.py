@@ -90,3 +90,27 @@ def test_events_are_recorded_in_order(tmp_path):
     ev = store.events()
     assert [e["kind"] for e in ev] == ["start", "pause"] and ev[1]["data"] == {"why": "liveliness"}
     assert store.events("pause")[0]["layer"] == 3
+
+
+def test_measured_layers_are_the_per_layer_reads_in_two_queries(tmp_path):
+    """What the control law reads before each layer: layers with speeds and heights, in order, below upto;
+    a layer written but not measured (or only planned) is left out, as layer() and heights() say."""
+    store = BuildStore.create(tmp_path / "build.sqlite", {"part": "tube"})
+    store.save_plan(*_plan(3))
+    _run_layer(store, 0)
+    store.write_job(1, np.ones(4), np.array([6.0, 6.5, 7.0, 7.5]), {}, "L001", "x")   # speeds, no heights yet
+    store.mark_started(1)
+    got = store.measured_layers(3)
+    assert [g[0] for g in got] == [0]
+    j, v, h, e = got[0]
+    rec, hts = store.layer(0), store.heights(0)
+    np.testing.assert_array_equal(v, rec.v_cmd)
+    np.testing.assert_array_equal(h, hts["height_mm"])   # NaN where the layer has none
+    np.testing.assert_array_equal(e, hts["error_mm"])
+    store.mark_welded(1)
+    store.complete_layer(1, np.array([2.0, 2.1, np.nan, 2.3]), np.array([0.2, 0.1, np.nan, -0.2]),
+                         np.array([3, 3, 0, 3]), np.full(4, 0.01))
+    assert [g[0] for g in store.measured_layers(2)] == [0, 1]
+    assert [g[0] for g in store.measured_layers(1)] == [0]     # below upto only
+    np.testing.assert_array_equal(store.measured_layers(2)[1][1], [6.0, 6.5, 7.0, 7.5])
+    store.close()

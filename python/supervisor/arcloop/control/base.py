@@ -69,14 +69,10 @@ def controller_params(settings: Any) -> dict[str, Any]:
 def history_from_store(store: Any, plan_layer: Callable[[int], dict], upto: int) -> list[LayerData]:
     """Layers 0..upto-1 that have measured heights, from the build store and the plan."""
     out: list[LayerData] = []
-    for j in range(upto):
-        rec = store.layer(j)
-        if rec.v_cmd is None:
-            continue
-        hts = store.heights(j)
-        if hts["height_mm"].size == 0:
+    for j, v_cmd, height, error in store.measured_layers(upto):
+        if height.size == 0:
             continue
         pl = plan_layer(j)
-        out.append(LayerData(j, int(pl["direction"]), bool(pl.get("is_base", False)), np.asarray(rec.v_cmd, float),
-                             np.asarray(hts["height_mm"], float), np.asarray(hts["error_mm"], float)))
+        out.append(LayerData(j, int(pl["direction"]), bool(pl.get("is_base", False)), np.asarray(v_cmd, float),
+                             np.asarray(height, float), np.asarray(error, float)))
     return out

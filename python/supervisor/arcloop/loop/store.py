@@ -302,6 +302,26 @@ class BuildStore:
         return {"height_mm": f(1), "error_mm": f(2), "count": np.array([r[3] for r in rows], dtype=int),
                 "spread_mm": f(4)}
 
+    def measured_layers(self, upto: int) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+        """(layer, v_cmd, height_mm, error_mm) of layers 0..upto-1 that have commanded speeds and heights, in
+        layer order: what :meth:`layer` and :meth:`heights` give per layer, in two queries (the control law
+        reads every earlier layer before each layer; one read per layer, job text included, grew to ~10 ms
+        a layer on the 107-layer demo)."""
+        speeds = {j: _arr(t) for j, t in self._db.execute(
+            "SELECT layer, v_cmd FROM layers WHERE layer < ? AND v_cmd IS NOT NULL", (upto,))}
+        rows: dict[int, list[tuple[Any, Any]]] = {}
+        for j, h, e in self._db.execute("SELECT layer, height_mm, error_mm FROM heights WHERE layer < ? "
+                                        "ORDER BY layer, segment", (upto,)):
+            rows.setdefault(j, []).append((h, e))
+        out = []
+        for j in sorted(speeds):
+            r = rows.get(j)
+            if not r:
+                continue
+            f = lambda k: np.array([np.nan if x[k] is None else x[k] for x in r], dtype=float)  # noqa: E731
+            out.append((j, speeds[j], f(0), f(1)))
+        return out
+
     def twin_state(self) -> tuple[int, bytes] | None:
         """The twin part's state after the last welded layer (for resume)."""
         row = self._db.execute("SELECT layer, state FROM twin_state ORDER BY layer DESC LIMIT 1").fetchone()
