@@ -2,8 +2,9 @@
 """The twin's per-frame and per-layer costs outside the renderer, each next to the previous code path
 measured in the same run (issue 15, "100x real time"):
 
-1. **state packet**: one DX200 state packet from the emulator's state, the probed-layout encoder
-   (:class:`arcloop.twin.dx200.state_packet.PacketEncoder`) against the previous path, a
+1. **state packet**: one DX200 state packet from the emulator's state, the core's encoder from the joint
+   angles (:class:`arcloop.twin.dx200.state_packet.PacketEncoder`, ``core.Dx200StateEncoder``) against the
+   previous path, the probed-layout Python encoder (kept here as the baseline), and for scale a
    ``core.Dx200State`` built from the state and encoded by the core (``dx_state.encode(state.packet())``).
 2. **clock + camera per controller second**: layer 5 of the demonstration tube run by the DX200 emulator
    at time scale 100 (the demo's; 52 ms of controller time per clock step), state stream to a UDP socket on 127.0.0.1, a camera at 30 frames
@@ -26,6 +27,8 @@ Medians; the machine is shared, so ratios mean more than the absolute figures.
 from __future__ import annotations
 
 import argparse
+import math
+import struct
 import socket
 import statistics
 import sys
@@ -41,6 +44,7 @@ sys.path.insert(0, str(REPO / "python" / "supervisor"))
 
 from arcloop import core  # noqa: E402
 from arcloop.config.process import load_process  # noqa: E402
+from arcloop.dx200 import constants as dx  # noqa: E402
 from arcloop.dx200 import state as dx_state  # noqa: E402
 from arcloop.dx200.client import Dx200Client  # noqa: E402
 from arcloop.inform import WriterConfig, layer_job_from_plan, write_layer_job  # noqa: E402
@@ -54,6 +58,72 @@ from arcloop.twin.dx200.state_packet import PacketEncoder  # noqa: E402
 from arcloop.twin.renderer import Renderer, RendererConfig, Scene  # noqa: E402
 
 FPS = 30.0
+
+#: (field, length) of the packet's fields the emulator fills, in the order of the joint vector below
+_JOINT_FIELDS = (("robot1", 6, "MA2010"), ("robot2", 6, "MA1440"), ("station", 2, "D500B"))
+_SCALARS = ("clock", "flags", "job_line", "job_step")
+
+
+def _probe_layout() -> tuple[dict[str, int], np.ndarray, np.ndarray]:
+    """(scalar field -> word, word of each joint's pulses, word of each joint's 0.0001 deg), from the core."""
+    base = 1_000_000
+    kw: dict[str, object] = {}
+    value_of: dict[int, tuple[str, int]] = {}
+    n = 0
+    for name in _SCALARS:
+        n += 1
+        kw[name] = base + n
+        value_of[base + n] = (name, 0)
+    for kind in ("pulses", "deg_e4"):
+        for machine, count, _ in _JOINT_FIELDS:
+            vals = []
+            for j in range(count):
+                n += 1
+                vals.append(base + n)
+                value_of[base + n] = (f"{machine}_{kind}", j)
+            kw[f"{machine}_{kind}"] = np.array(vals, np.int32)
+    words = np.frombuffer(dx_state.encode(dx_state.Dx200State(**kw)), "<i4")
+    where: dict[tuple[str, int], int] = {}
+    for i, w in enumerate(words):
+        if int(w) in value_of:
+            where[value_of[int(w)]] = i
+    if len(where) != len(value_of):
+        raise RuntimeError("the core's DX200 state packet layout did not probe: "
+                           f"{len(value_of) - len(where)} fields not found")
+    scalars = {name: where[(name, 0)] for name in _SCALARS}
+    pulses = np.array([where[(f"{m}_pulses", j)] for m, c, _ in _JOINT_FIELDS for j in range(c)])
+    deg = np.array([where[(f"{m}_deg_e4", j)] for m, c, _ in _JOINT_FIELDS for j in range(c)])
+    return scalars, pulses, deg
+
+
+class ProbedLayoutEncoder:
+    """The baseline: the emulator's encoder before the core's (the layout probed from the core's codec, the
+    words filled from Python floats and packed)."""
+
+    def __init__(self) -> None:
+        scalars, i_pulses, i_deg = _probe_layout()
+        self._i_clock, self._i_flags = scalars["clock"], scalars["flags"]
+        self._i_line, self._i_step = scalars["job_line"], scalars["job_step"]
+        ppd = [float(x) for _, _, m in _JOINT_FIELDS for x in dx.PULSES_PER_DEG[m]]
+        self._joints = list(zip(i_pulses.tolist(), i_deg.tolist(), ppd))
+        self._words = [0] * (dx_state.STATE_BYTES // 4)
+        self._struct = struct.Struct(f"<{len(self._words)}i")
+
+    def encode(self, sim_time: float, robot_q: np.ndarray, robot2_q: np.ndarray, station_q: np.ndarray,
+               flags: int, job_line: int, job_step: int) -> bytes:
+        w = self._words
+        q = robot_q.tolist() + robot2_q.tolist() + station_q.tolist()
+        # Python floats, the same arithmetic as rad_to_pulses and deg_e4 (math.degrees multiplies by the
+        # same 180/pi as np.degrees; round() and np.rint both round half to even): bit-identical words
+        for (ip, idg, ppd), x in zip(self._joints, q):
+            d = math.degrees(x)
+            w[ip] = round(d * ppd)
+            w[idg] = round(d * 1e4)
+        w[self._i_clock] = round(sim_time * 1000.0) & 0x7FFFFFFF
+        w[self._i_flags] = flags
+        w[self._i_line] = job_line
+        w[self._i_step] = job_step
+        return self._struct.pack(*w)
 
 
 def med_us(fn, n: int, runs: int = 7) -> float:
@@ -72,12 +142,14 @@ def bench_packet(quick: bool) -> None:
     s.robot_q, s.robot2_q, s.station_q = rng.uniform(-2, 2, 6), rng.uniform(-2, 2, 6), rng.uniform(-2, 2, 2)
     s.sim_time, s.running, s.servo_on, s.job_line, s.job_step = 123.456, True, True, 42, 21
     enc = PacketEncoder()
-    assert s.packet_bytes(enc) == dx_state.encode(s.packet())
+    base = ProbedLayoutEncoder()
+    assert s.packet_bytes(enc) == dx_state.encode(s.packet()) == s.packet_bytes(base)
     n = 2000 if quick else 10000
     new = med_us(lambda: s.packet_bytes(enc), n)
-    old = med_us(lambda: dx_state.encode(s.packet()), n)
-    print(f"state packet: probed-layout encoder {new:6.2f} us | previous (core.Dx200State + encode) {old:6.2f} us"
-          f" | {old / new:4.1f}x")
+    old = med_us(lambda: s.packet_bytes(base), n)
+    struct_path = med_us(lambda: dx_state.encode(s.packet()), n)
+    print(f"state packet: core encoder {new:6.2f} us | previous (probed-layout Python encoder) {old:6.2f} us"
+          f" | {old / new:4.1f}x | (core.Dx200State + encode: {struct_path:6.2f} us)")
 
 
 class _Camera:

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 namespace arcloop {
 
@@ -37,7 +38,43 @@ template <int N>
 void WriteVector(std::uint8_t* data, int first, const Eigen::Matrix<std::int32_t, N, 1>& v) {
   for (int i = 0; i < N; ++i) WriteWord(data, first + i, v(i));
 }
+
+constexpr double kRadToDeg = 180.0 / M_PI;   // the constant of Python's math.degrees
+
+std::int32_t SaturatedWord(double x) {
+  const double r = std::nearbyint(x);
+  if (!(r >= -2147483648.0)) return std::numeric_limits<std::int32_t>::min();   // NaN too
+  if (r > 2147483647.0) return std::numeric_limits<std::int32_t>::max();
+  return static_cast<std::int32_t>(r);
+}
+
+template <int N>
+void FillJoints(const Eigen::Matrix<double, N, 1>& q_rad, const Dx200PulsesPerDegree& ppd, int first_ppd,
+                Eigen::Matrix<std::int32_t, N, 1>* pulses, Eigen::Matrix<std::int32_t, N, 1>* deg_e4) {
+  for (int i = 0; i < N; ++i) {
+    const double deg = q_rad(i) * kRadToDeg;
+    (*pulses)(i) = SaturatedWord(deg * ppd(first_ppd + i));
+    (*deg_e4)(i) = SaturatedWord(deg * 1e4);
+  }
+}
 }  // namespace
+
+Dx200State Dx200StateFromRad(double time_s, const Vector6d& robot1_rad, const Vector6d& robot2_rad,
+                             const Eigen::Vector2d& station_rad, std::uint32_t flags, std::int32_t job_line,
+                             std::int32_t job_step, const Dx200PulsesPerDegree& pulses_per_degree) noexcept {
+  Dx200State s;
+  const double ms = std::nearbyint(time_s * 1000.0);
+  // the low 31 bits of the ms count (the controller's word wraps); a time beyond int64 or NaN reads 0
+  const std::int64_t ticks = (ms >= 0.0 && ms < 9.2e18) ? static_cast<std::int64_t>(ms) : 0;
+  s.clock = static_cast<std::int32_t>(ticks & 0x7FFFFFFF);
+  FillJoints<6>(robot1_rad, pulses_per_degree, 0, &s.robot1_pulses, &s.robot1_deg_e4);
+  FillJoints<6>(robot2_rad, pulses_per_degree, 6, &s.robot2_pulses, &s.robot2_deg_e4);
+  FillJoints<2>(station_rad, pulses_per_degree, 12, &s.station_pulses, &s.station_deg_e4);
+  s.flags = flags;
+  s.job_line = job_line;
+  s.job_step = job_step;
+  return s;
+}
 
 Vector6d Dx200State::Robot1Rad() const { return robot1_deg_e4.cast<double>() * kDegE4ToRad; }
 Vector6d Dx200State::Robot2Rad() const { return robot2_deg_e4.cast<double>() * kDegE4ToRad; }

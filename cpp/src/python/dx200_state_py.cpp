@@ -91,6 +91,33 @@ ARCLOOP_PYBIND(dx200_state) {
         return state;
       },
       py::arg("data"), "Decodes one 136-byte state packet (ValueError on another size).");
+  struct StateEncoder {
+    arcloop::Dx200PulsesPerDegree ppd;
+  };
+  py::class_<StateEncoder>(m, "Dx200StateEncoder",
+                           "The emulator's state packets from joint angles (rad): Dx200StateFromRad, then encoded.")
+      .def(py::init([](const Eigen::Matrix<double, 6, 1>& robot1, const Eigen::Matrix<double, 6, 1>& robot2,
+                       const Eigen::Vector2d& station) {
+             StateEncoder e;
+             e.ppd << robot1, robot2, station;
+             ARCLOOP_THROW_UNLESS(e.ppd.allFinite() && (e.ppd.array() > 0.0).all(),
+                                  "pulses per degree must be finite and > 0");
+             return e;
+           }),
+           py::arg("robot1_pulses_per_degree"), py::arg("robot2_pulses_per_degree"),
+           py::arg("station_pulses_per_degree"))
+      .def(
+          "encode",
+          [](const StateEncoder& e, double time_s, const arcloop::Vector6d& robot1_rad,
+             const arcloop::Vector6d& robot2_rad, const Eigen::Vector2d& station_rad, std::uint32_t flags,
+             std::int32_t job_line, std::int32_t job_step) {
+            const auto bytes = arcloop::EncodeDx200State(arcloop::Dx200StateFromRad(
+                time_s, robot1_rad, robot2_rad, station_rad, flags, job_line, job_step, e.ppd));
+            return py::bytes(reinterpret_cast<const char*>(bytes.data()), bytes.size());
+          },
+          py::arg("time_s"), py::arg("robot1_rad"), py::arg("robot2_rad"), py::arg("station_rad"), py::arg("flags"),
+          py::arg("job_line"), py::arg("job_step"),
+          "The 136-byte packet at controller time time_s (s) of the joints (rad): MA2010, MA1440, D500B.");
   m.def(
       "encode_dx200_state",
       [](const Dx200State& state) {

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -84,6 +85,36 @@ TEST(Dx200State, DegreeWordsConvertToRadians) {
   EXPECT_NEAR(q(4), 1e-4 * M_PI / 180, 1e-15);
   EXPECT_NEAR(s.StationRad()(0), M_PI, 1e-12);
   EXPECT_NEAR(s.StationRad()(1), -2 * M_PI, 1e-12);
+}
+
+TEST(Dx200State, FromRadRoundsToNearestTiesToEvenAndSaturates) {
+  Dx200PulsesPerDegree ppd = Dx200PulsesPerDegree::Constant(100.0);
+  Vector6d r1 = Vector6d::Zero();
+  Vector6d r2 = Vector6d::Zero();
+  Eigen::Vector2d st = Eigen::Vector2d::Zero();
+  const double deg = M_PI / 180.0;
+  // 0.125 deg: 12.5 pulses (a tie: to 12), 1250 0.0001 deg; -0.375 deg: -37.5 pulses (to -38)
+  r1 << 0.125 * deg, -0.375 * deg, 90.0 * deg, 0.0, 1e9, -1e9;
+  r2 << 0.00005 * deg, 0.00015 * deg, 0, 0, 0, 0;          // 0.5 and 1.5 of 0.0001 deg: ties to 0 and 2
+  st << 180.0 * deg, std::nan("");
+  const Dx200State s = Dx200StateFromRad(1.2345, r1, r2, st, kDx200Running | kDx200ServoOn, 17, 4, ppd);
+  EXPECT_EQ(s.clock, 1234);   // 1234.5 ms: a tie, to the even 1234
+  EXPECT_EQ(s.robot1_pulses(0), 12);
+  EXPECT_EQ(s.robot1_pulses(1), -38);
+  EXPECT_EQ(s.robot1_pulses(2), 9000);
+  EXPECT_EQ(s.robot1_deg_e4(0), 1250);
+  EXPECT_EQ(s.robot1_deg_e4(2), 900000);
+  EXPECT_EQ(s.robot1_pulses(4), std::numeric_limits<std::int32_t>::max());   // saturated, not wrapped
+  EXPECT_EQ(s.robot1_pulses(5), std::numeric_limits<std::int32_t>::min());
+  EXPECT_EQ(s.robot2_deg_e4(0), 0);
+  EXPECT_EQ(s.robot2_deg_e4(1), 2);
+  EXPECT_EQ(s.station_pulses(0), 18000);
+  EXPECT_EQ(s.station_pulses(1), std::numeric_limits<std::int32_t>::min());  // NaN
+  EXPECT_EQ(s.flags, static_cast<std::uint32_t>(kDx200Running | kDx200ServoOn));
+  EXPECT_EQ(s.job_line, 17);
+  EXPECT_EQ(s.job_step, 4);
+  // the ms count past 2^31 keeps its low 31 bits (the controller's word wraps)
+  EXPECT_EQ(Dx200StateFromRad(2147483.648 + 1.0, r1, r2, st, 0, 0, 0, ppd).clock, 1000);
 }
 
 }  // namespace

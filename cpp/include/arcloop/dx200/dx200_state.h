@@ -84,6 +84,17 @@ enum class Dx200DecodeStatus { kOk, kWrongSize };
 /// leaves `state` untouched and returns kWrongSize.
 Dx200DecodeStatus DecodeDx200State(const std::uint8_t* data, std::size_t size, Dx200State* state) noexcept;
 
+/// Pulses per degree of the packet's 14 joints: MA2010 (6), MA1440 (6), D500B (2).
+using Dx200PulsesPerDegree = Eigen::Matrix<double, 14, 1>;
+
+/// The state of joint angles (rad) at controller time `time_s` (s), as the emulator fills its packets:
+/// pulses = rint(deg x pulses per degree), 0.0001 deg = rint(deg x 1e4), clock = rint(ms) & 0x7FFFFFFF
+/// (rint: to nearest, ties to even, as NumPy's rint and Python's round); a joint word outside int32
+/// saturates. Real-time safe: no allocation, no throw.
+Dx200State Dx200StateFromRad(double time_s, const Vector6d& robot1_rad, const Vector6d& robot2_rad,
+                             const Eigen::Vector2d& station_rad, std::uint32_t flags, std::int32_t job_line,
+                             std::int32_t job_step, const Dx200PulsesPerDegree& pulses_per_degree) noexcept;
+
 /// Encodes a state into the 136-byte packet (the emulator's and the tests' direction).
 std::array<std::uint8_t, Dx200StateLayout::kBytes> EncodeDx200State(const Dx200State& state) noexcept;
 
