@@ -9,6 +9,8 @@
 #include <memory>
 #include <string>
 
+#include <opencv2/core/utility.hpp>
+
 #include "arcloop/bus/embedded_python.h"
 #include "arcloop/util/log.h"
 #include "arcloop/util/version.h"
@@ -81,6 +83,10 @@ int main(int argc, char** argv) {
     return UsageError(e.what());
   }
   arcloop::SetLogName("arcloopd");
+  // OpenCV's functions run on the thread that calls them: a 320x240 frame is too small to share out, and
+  // Debian's OpenCV hands each call to TBB workers that then spin and yield for the next one (a tenth of a
+  // core of the daemon in a twin build, taken from the other processes on the cell PC; docs/benchmarks.md).
+  cv::setNumThreads(0);
 
   // Block the stop signals in every thread (threads inherit the mask), so that only
   // sigwait below sees them: no handler runs on Zenoh's or Python's threads.
