@@ -383,14 +383,8 @@ class TwinCell:
         return out
 
     def _project(self, p_C: np.ndarray) -> np.ndarray:
-        pts = np.atleast_2d(p_C)
-        out = np.full((len(pts), 2), np.nan)
-        project = self.camera.project
-        for k in range(len(pts)):
-            uv = project(pts[k])
-            if uv is not None:
-                out[k] = uv
-        return out
+        """Pixels (N x 2) of camera-frame points by the twin's true camera, in one core call; NaN behind it."""
+        return self.camera.project_points(np.atleast_2d(p_C))
 
     def _flame_point_W(self, X_WT: np.ndarray, X_WP: np.ndarray, height: float) -> np.ndarray:
         """The point on the torch axis whose flattened height is `height`."""

@@ -94,12 +94,8 @@ def pinhole_projector(fx: float = A320_FX, fy: float = A320_FY, cx: float = A320
 def camera_model_projector(camera_model) -> Projector:
     """The projection the daemon uses: ``arcloop.core.CameraModel.project`` (pinhole + distortion)."""
 
-    def project(p_C: np.ndarray) -> np.ndarray:
-        out = []
-        for p in np.atleast_2d(np.asarray(p_C, dtype=float)):
-            uv = camera_model.project(p)
-            out.append((np.nan, np.nan) if uv is None else uv)
-        return np.asarray(out, dtype=float).reshape(-1, 2)
+    def project(p_C: np.ndarray) -> np.ndarray:   # one core call for all the points (NaN rows behind it)
+        return camera_model.project_points(np.atleast_2d(np.asarray(p_C, dtype=float)))
 
     return project
 
@@ -261,11 +257,11 @@ class Renderer:
 
         arc_uv = None
         uv = self.project(np.asarray(scene.p_C_arc, float).reshape(1, 3))[0]
-        uv_ok = math.isfinite(uv[0]) and math.isfinite(uv[1])
+        u, v = float(uv[0]), float(uv[1])   # Python floats: the scalar math below is cheaper on them
+        uv_ok = math.isfinite(u) and math.isfinite(v)
         # part glow: a broad, faint warm region around the work (scales with hotness)
         if uv_ok and c.part_glow_counts > 0:
-            blob(uv[0], uv[1] + 6.0, c.part_glow_counts * min(max(float(scene.hotness), 0.0), 2.0), 18.0, 10.0,
-                 reach=3.0)
+            blob(u, v + 6.0, c.part_glow_counts * min(max(float(scene.hotness), 0.0), 2.0), 18.0, 10.0, reach=3.0)
         # bead trail cooling behind the arc
         if scene.p_C_trail.size:
             tuv = self.project(scene.p_C_trail)
@@ -286,17 +282,18 @@ class Renderer:
                 peak = c.saturation_counts * c.saturation_gain
             if c.reflection_fraction > 0 and scene.p_C_mirror is not None:
                 muv = self.project(np.asarray(scene.p_C_mirror, float).reshape(1, 3))[0]
-                if math.isfinite(muv[0]) and math.isfinite(muv[1]):
+                mu, mv = float(muv[0]), float(muv[1])
+                if math.isfinite(mu) and math.isfinite(mv):
                     # drawn first: under the arc where the two overlap; the pool's surface flickers too
                     amp = min(peak, c.core_peak_counts) * c.reflection_fraction * rng.uniform(0.5, 1.5)
-                    blob(muv[0], muv[1], amp, c.core_sigma_u_px * 1.3, c.core_sigma_v_px * 0.8)
-            blob(uv[0], uv[1], peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts, r0=c.halo_radius_px)
-            arc_uv = uv.copy()
+                    blob(mu, mv, amp, c.core_sigma_u_px * 1.3, c.core_sigma_v_px * 0.8)
+            blob(u, v, peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts, r0=c.halo_radius_px)
+            arc_uv = np.array([u, v])
             for _ in range(rng.poisson(c.spatter_per_frame)):
-                r = c.spatter_radius_px * np.sqrt(rng.random()) + 8.0
-                ang = rng.uniform(0, 2 * np.pi)
+                r = c.spatter_radius_px * math.sqrt(rng.random()) + 8.0
+                ang = rng.uniform(0, 2 * math.pi)
                 su = rng.uniform(0.4, 0.7)
-                blob(uv[0] + r * np.cos(ang), uv[1] + r * np.sin(ang), peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
+                blob(u + r * math.cos(ang), v + r * math.sin(ang), peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
         flags = (FLAG_ARC_ON if scene.arc_on else 0) | (FLAG_ARC_VISIBLE if visible else 0)
         encoded = None
         if self.backend == "core":
