@@ -113,4 +113,8 @@ def test_measured_layers_are_the_per_layer_reads_in_two_queries(tmp_path):
     assert [g[0] for g in store.measured_layers(2)] == [0, 1]
     assert [g[0] for g in store.measured_layers(1)] == [0]     # below upto only
     np.testing.assert_array_equal(store.measured_layers(2)[1][1], [6.0, 6.5, 7.0, 7.5])
+    # what it keeps follows the store's own writes: a shifted layer (the base-layer calibration)
+    store.shift_heights(0, 0.5)
+    np.testing.assert_array_equal(store.measured_layers(2)[0][2], store.heights(0)["height_mm"])
+    assert store.measured_layers(2)[0][2][0] == pytest.approx(1.5)
     store.close()

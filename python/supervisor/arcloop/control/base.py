@@ -73,6 +73,7 @@ def history_from_store(store: Any, plan_layer: Callable[[int], dict], upto: int)
         if height.size == 0:
             continue
         pl = plan_layer(j)
-        out.append(LayerData(j, int(pl["direction"]), bool(pl.get("is_base", False)), np.asarray(v_cmd, float),
-                             np.asarray(height, float), np.asarray(error, float)))
+        # copies: the store keeps what it read (BuildStore.measured_layers), a controller may change its own
+        out.append(LayerData(j, int(pl["direction"]), bool(pl.get("is_base", False)), np.array(v_cmd, float),
+                             np.array(height, float), np.array(error, float)))
     return out

@@ -104,6 +104,9 @@ class BuildStore:
         #: called with (kind, message, layer) after each event is committed (the live view's hook); an
         #: error in it is logged, never raised: the event is recorded either way
         self.on_event: Callable[[str, str, int | None], None] | None = None
+        #: measured_layers' rows already read (layer -> (v_cmd, height_mm, error_mm)); a write of a layer's
+        #: speeds or heights through this store drops its row (one build writes its store through one object)
+        self._measured: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # ---- lifecycle ---------------------------------------------------------------
     @staticmethod
@@ -222,6 +225,7 @@ class BuildStore:
     def write_job(self, layer: int, dh_target: np.ndarray, v_cmd: np.ndarray, solver: dict, job_name: str,
                   job_text: str) -> None:
         """The layer's commanded speeds and its validated job, before anything is sent."""
+        self._measured.pop(layer, None)
         self._advance(layer, "job_written", ("planned", "job_written", "started", "aborted"),
                       dh_target=_json_list(dh_target), v_cmd=_json_list(v_cmd), solver=json.dumps(solver),
                       job_name=job_name, job_text=job_text, written_at=time.time())
@@ -262,6 +266,7 @@ class BuildStore:
     def complete_layer(self, layer: int, height_mm: np.ndarray, error_mm: np.ndarray, count: np.ndarray,
                        spread_mm: np.ndarray) -> None:
         """The layer's measured heights (NaN = missing) and errors; the layer is done."""
+        self._measured.pop(layer, None)
         with self._tx() as db:
             row = db.execute("SELECT state FROM layers WHERE layer = ?", (layer,)).fetchone()
             if row is None or row[0] not in ("welded", "dry"):
@@ -274,6 +279,7 @@ class BuildStore:
 
     def shift_heights(self, layer: int, delta_mm: float) -> None:
         """Adds delta to a completed layer's heights and errors (the base-layer offset calibration)."""
+        self._measured.pop(layer, None)
         with self._tx() as db:
             db.execute("UPDATE heights SET height_mm = height_mm + ?, error_mm = error_mm + ? WHERE layer = ?",
                        (delta_mm, delta_mm, layer))
@@ -304,23 +310,28 @@ class BuildStore:
 
     def measured_layers(self, upto: int) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
         """(layer, v_cmd, height_mm, error_mm) of layers 0..upto-1 that have commanded speeds and heights, in
-        layer order: what :meth:`layer` and :meth:`heights` give per layer, in two queries (the control law
-        reads every earlier layer before each layer; one read per layer, job text included, grew to ~10 ms
-        a layer on the 107-layer demo)."""
-        speeds = {j: _arr(t) for j, t in self._db.execute(
-            "SELECT layer, v_cmd FROM layers WHERE layer < ? AND v_cmd IS NOT NULL", (upto,))}
-        rows: dict[int, list[tuple[Any, Any]]] = {}
-        for j, h, e in self._db.execute("SELECT layer, height_mm, error_mm FROM heights WHERE layer < ? "
-                                        "ORDER BY layer, segment", (upto,)):
-            rows.setdefault(j, []).append((h, e))
-        out = []
-        for j in sorted(speeds):
-            r = rows.get(j)
-            if not r:
-                continue
-            f = lambda k: np.array([np.nan if x[k] is None else x[k] for x in r], dtype=float)  # noqa: E731
-            out.append((j, speeds[j], f(0), f(1)))
-        return out
+        layer order: what :meth:`layer` and :meth:`heights` give per layer. The control law reads every
+        earlier layer before each layer: the rows read once are kept (dropped again when this store writes
+        that layer), so each call reads only the layers it has not seen (all of them were read per layer
+        before, ~20 ms a layer at the end of the 107-layer demo)."""
+        known = self._measured
+        missing = [j for j in range(upto) if j not in known]
+        if missing:
+            lo = missing[0]
+            speeds = {j: _arr(t) for j, t in self._db.execute(
+                "SELECT layer, v_cmd FROM layers WHERE layer >= ? AND layer < ? AND v_cmd IS NOT NULL", (lo, upto))
+                if j not in known}
+            rows: dict[int, list[tuple[Any, Any]]] = {}
+            for j, h, e in self._db.execute("SELECT layer, height_mm, error_mm FROM heights WHERE layer >= ? AND "
+                                            "layer < ? ORDER BY layer, segment", (lo, upto)):
+                if j in speeds:
+                    rows.setdefault(j, []).append((h, e))
+            for j, v in speeds.items():
+                r = rows.get(j)
+                if r:   # a layer without heights yet is read again next time
+                    known[j] = (v, np.array([np.nan if x[0] is None else x[0] for x in r], dtype=float),
+                                np.array([np.nan if x[1] is None else x[1] for x in r], dtype=float))
+        return [(j, *known[j]) for j in range(upto) if j in known]
 
     def twin_state(self) -> tuple[int, bytes] | None:
         """The twin part's state after the last welded layer (for resume)."""
