@@ -165,3 +165,33 @@ def test_the_daemon_previews_follow_what_the_build_keeps():
     # what the recording then keeps of the previews is one in record_frame_every camera frames
     s = LiveConfig(preview_every=cfg.preview_every_for(False, True))
     assert s.every(s.record_frame_every) == 1
+
+
+def test_the_part_scene_makes_each_layer_ring_once():
+    """Each layer_done logs the whole part; a layer's ring is made once and made again only for a new view of
+    that layer (a layer welded again), each equal to the ring made from its view alone."""
+    import foxglove
+
+    from arcloop.live.foxglove_sink import FoxglovePublisher
+
+    pub = FoxglovePublisher(foxglove.Context())
+    logged = []
+
+    class Scene:
+        def log(self, msg, log_time=None):
+            logged.append(msg)
+
+    pub.ch_scene = Scene()
+    info = _info(3)
+    pub.build_started(info)
+    pub.layer_done(_view(0))
+    pub.layer_done(_view(1))
+    ring0, ring1 = pub._part_lines[0][1], pub._part_lines[1][1]
+    again = _view(0)
+    again.e = again.e + 0.2
+    pub.layer_done(again)
+    assert len(logged) == 3
+    assert pub._part_lines[1][1] is ring1                        # not made again
+    same = lambda a, b: repr(a) == repr(b)   # noqa: E731 - the SDK's messages compare by identity; repr is their content
+    assert same(pub._part_lines[0][1], FoxglovePublisher._layer_ring(info, 0, again)) and not same(pub._part_lines[0][1], ring0)
+    assert same(ring1, FoxglovePublisher._layer_ring(info, 1, _view(1)))

@@ -115,6 +115,8 @@ class FoxglovePublisher:
         self.ch_robot = json_ch("robot", ROBOT_SCHEMA)
         self.info: BuildInfo | None = None
         self.layers: dict[int, LayerView] = {}
+        #: each layer's ring of the part scene, made once per layer view (layer -> (view, LinePrimitive))
+        self._part_lines: dict[int, tuple[LayerView, Any]] = {}
         self.frames_sent = 0
         self._image_stamp: dict[int, int] = {}    # frame index -> the stamp its image was sent with
         self._last_robot = 0.0
@@ -229,8 +231,10 @@ class FoxglovePublisher:
         self._scene_part(ns)
 
     def _scene_part(self, ns: int) -> None:
-        """The whole part as built so far, one closed ring per layer: a client that joins late sees it all."""
-        from foxglove.messages import (Color, LinePrimitive, LinePrimitiveLineType, Point3, SceneEntity, SceneUpdate)
+        """The whole part as built so far, one closed ring per layer: a client that joins late sees it all.
+        A layer's ring is made once (its view replaced: made again): remaking every ring for every layer
+        held the GIL 0.33 ms a ring, 33 ms a layer at layer 100 of the demo, the build thread waiting."""
+        from foxglove.messages import SceneEntity, SceneUpdate
 
         info = self.info
         if info is None:
@@ -240,14 +244,23 @@ class FoxglovePublisher:
             if i >= info.segment_points_P.shape[0]:
                 continue
             view = self.layers[i]
-            e = np.asarray(view.e, float)
-            pts = info.segment_points_P[i] + np.where(np.isfinite(e), e, 0.0)[:, None] * info.segment_normals_P[i]
-            cols = [Color(r=c[0], g=c[1], b=c[2], a=1.0) for c in (error_colour(x, info.error_scale_mm) for x in e)]
-            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=3.0 * _MM, scale_invariant=False,
-                                       points=[Point3(x=p[0] * _MM, y=p[1] * _MM, z=p[2] * _MM) for p in pts],
-                                       colors=cols))
+            made = self._part_lines.get(i)
+            if made is None or made[0] is not view:
+                made = self._part_lines[i] = (view, self._layer_ring(info, i, view))
+            lines.append(made[1])
         self.ch_scene.log(SceneUpdate(entities=[SceneEntity(timestamp=self._stamp(ns), frame_id=SCENE_FRAME,
                                                             id="part", lines=lines)]), log_time=ns)
+
+    @staticmethod
+    def _layer_ring(info: BuildInfo, i: int, view: LayerView) -> Any:
+        """Layer ``i``'s ring: its path points moved by the measured error along the surface normal, coloured by it."""
+        from foxglove.messages import Color, LinePrimitive, LinePrimitiveLineType, Point3
+
+        e = np.asarray(view.e, float)
+        pts = info.segment_points_P[i] + np.where(np.isfinite(e), e, 0.0)[:, None] * info.segment_normals_P[i]
+        cols = [Color(r=c[0], g=c[1], b=c[2], a=1.0) for c in (error_colour(x, info.error_scale_mm) for x in e)]
+        return LinePrimitive(type=LinePrimitiveLineType.LineLoop, thickness=3.0 * _MM, scale_invariant=False,
+                             points=[Point3(x=p[0] * _MM, y=p[1] * _MM, z=p[2] * _MM) for p in pts], colors=cols)
 
     def status(self, status: dict[str, Any]) -> None:
         self._status = {**self._status, **status, "state": "running"}
