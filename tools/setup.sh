@@ -18,10 +18,10 @@ pipq() {
 # ---- 1. Debian packages ---------------------------------------------------------------
 APT_PACKAGES=(cmake g++ make pkg-config libeigen3-dev libopencv-dev libnlopt-cxx-dev liborocos-kdl-dev
               liburdfdom-dev libgtest-dev libgmock-dev pybind11-dev libbenchmark-dev nlohmann-json3-dev
-              libaravis-dev libusb-1.0-0-dev aravis-tools gstreamer1.0-plugins-base)
+              libaravis-dev libusb-1.0-0-dev aravis-tools gstreamer1.0-plugins-base gstreamer1.0-tools)
 # libaravis-dev (+ libusb-1.0-0-dev, which its aravis-0.8.pc needs): the GigE Vision camera source (the FLIR A320) and the twin's GigE Vision camera;
 # aravis-tools: its fake GigE Vision camera for the tests; gstreamer1.0-plugins-base: videotestsrc for
-# the tests of the device/gstreamer sources (docs/setup.md).
+# the tests of the device/gstreamer sources, and gstreamer1.0-tools their gst-launch-1.0 (docs/setup.md).
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
