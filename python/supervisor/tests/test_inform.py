@@ -344,3 +344,31 @@ def test_cli_write_from_a_plan_file(tmp_path):
     assert speeds == [20.0] + [float(format_speed(v)) for v in plan.v_nom[5][si]] + [20.0]
     r = _cli("jbi", "write", "--plan", str(tmp_path / "plan.npz"), "--layer-index", "999", "--out", str(tmp_path / "o"))
     assert r.returncode == 1 and "layer" in r.stderr
+
+
+def test_a_cells_own_urdf_file_gives_its_limits_to_the_uploads(tmp_path, layer_text):
+    """The build and the clients validate against the cell config's URDF file (not the repository's folder):
+    a cell URDF whose MA2010 axis 1 stops at 0.01 rad refuses the layer's job at upload, naming the file."""
+    import re
+
+    import yaml
+
+    from arcloop.config.cell import load_cell_config
+    from arcloop.dx200.client import Dx200Client, JobRejected
+    from arcloop.loop.cells import with_cell_limits
+
+    cell_urdf = tmp_path / "my_cell.urdf"
+    text = (URDF_DIR / "cell.urdf").read_text()
+    # the first MA2010 joint's upper limit, narrowed
+    m = re.search(r'<joint name="ma2010[^"]*"[^>]*type="revolute".*?upper="([^"]+)"', text, re.S)
+    assert m is not None
+    cell_urdf.write_text(text[:m.start(1)] + "0.01" + text[m.end(1):])
+    limits = load_machine_limits(cell_urdf)
+    assert limits["MA2010"].source == str(cell_urdf) and limits["MA2010"].upper_rad[0] == 0.01
+    assert limits["MA1440"].source == str(cell_urdf)          # the file alone: no table, no other URDF
+    cfg_file = tmp_path / "cell.yaml"
+    cfg_file.write_text(yaml.safe_dump({"cell": "t", "urdf": str(cell_urdf)}))
+    client = Dx200Client(ftp_port=1)           # never connects: the validation refuses before any FTP
+    with_cell_limits(client, load_cell_config(cfg_file))
+    with pytest.raises(JobRejected, match="joint-limit.*my_cell.urdf"):
+        client.upload_jobs({"L1.JBI": layer_text})

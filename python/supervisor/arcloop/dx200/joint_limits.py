@@ -84,13 +84,14 @@ def _from_table(machine: str) -> MachineLimits:
 
 
 def load_machine_limits(urdf_dir: str | Path | None = None) -> dict[str, MachineLimits]:
-    """Limits of MA2010, MA1440 and D500B: from ``urdf_dir`` (default: the repository's ``urdf/``) if a
-    matching URDF with the right number of movable joints exists, else from the table."""
+    """Limits of MA2010, MA1440 and D500B: from ``urdf_dir`` (default: the repository's ``urdf/``; a URDF
+    file instead of a folder: that file alone, e.g. the cell config's ``urdf``) if a matching URDF with the
+    right number of movable joints exists, else from the table."""
     if urdf_dir is None:
         from arcloop.util.paths import URDF_DIR
         urdf_dir = URDF_DIR
     urdf_dir = Path(urdf_dir)
-    files = sorted(urdf_dir.glob("*.urdf")) if urdf_dir.is_dir() else []
+    files = sorted(urdf_dir.glob("*.urdf")) if urdf_dir.is_dir() else [urdf_dir] if urdf_dir.is_file() else []
     out: dict[str, MachineLimits] = {}
     for machine, ppd in dx.PULSES_PER_DEG.items():
         n = len(ppd)

@@ -187,10 +187,11 @@ class Build:
                 if bool(p.plan.is_base[i]) and not self.opts.dry_run:
                     calibrate_height_offset(p.store, p.plan, i)
 
-            # the machine limits every written job is validated against, read once for the build (not from
-            # the URDF files again for each of a layer's jobs)
+            # the machine limits every written job is validated against: the cell's own URDF (its config's
+            # `urdf`), read once for the build (not again for each of a layer's jobs)
+            limits = load_machine_limits(repo_path(cell.config.urdf))
             writer = PlanJobWriter(p.plan, p.process, dry_run=self.opts.dry_run,
-                                   config=WriterConfig(tool=cell.config.controller.tool, limits=load_machine_limits()))
+                                   config=WriterConfig(tool=cell.config.controller.tool, limits=limits))
             rule = p.process.sequence.interpass
             interpass = (IrInterpass(rule, daemon.idle_intensity, writer.dwell_job, p.store)
                          if rule.rule == "ir" and not self.opts.dry_run else None)

@@ -9,6 +9,7 @@ running daemon (cell YAML).
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import secrets
@@ -95,6 +96,16 @@ class TwinOptions:
                 except ConfigError as e:
                     out.append(str(e))
         return out
+
+
+def with_cell_limits(client: Any, config: CellConfig) -> None:
+    """The client validates every job it uploads against the cell's own URDF (its config's ``urdf``), not
+    the repository's: a cell whose machines have narrower limits refuses the job before it is sent."""
+    from arcloop.dx200.joint_limits import load_machine_limits
+    from arcloop.inform import ValidationConfig
+
+    base = client.validation if client.validation is not None else ValidationConfig()
+    client.validation = dataclasses.replace(base, limits=load_machine_limits(repo_path(config.urdf)))
 
 
 class ControllerLink:
@@ -235,6 +246,7 @@ class RealCell:
         self.config = config
         self.session = session
         self.client = client
+        with_cell_limits(client, config)
         self.controller = ControllerLink(client, config.safety.poll_s)
         self.twin: TwinLink | None = None
 
@@ -412,6 +424,7 @@ class LoopbackTwin:
                                       ftp_port=ready["ftp_port"], ftp_user=self.config.controller.ftp_user,
                                       ftp_password=self.config.controller.ftp_password, timeout_s=10.0)
         self.client.connect()
+        with_cell_limits(self.client, self.config)
         self.controller = ControllerLink(self.client, self.config.safety.poll_s)
         self.twin = TwinLink(self.session, Keys(self.config.cell))
 
