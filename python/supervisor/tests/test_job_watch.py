@@ -156,7 +156,8 @@ def test_stream_watch_reports_the_stream_that_stopped():
 
 def test_a_wake_brings_the_poll_after_the_end_forward_once():
     """The weld's wake (the daemon's heights) replaces the sleep between two polls: a True ends that wait at
-    once; after it the watch sleeps its poll_s again (a wake that stays True must not spin the polls)."""
+    once; after it the watch sleeps its poll_s again (a wake that stays True must not spin the polls). A job
+    with a wake has no fast polls, not even in its first fast_s (here 0.25 s, all of the job)."""
     clock = FakeClock()
     waits: list[float] = []
 
@@ -168,13 +169,13 @@ def test_a_wake_brings_the_poll_after_the_end_forward_once():
         return True               # the heights are in: poll now (no time passes)
 
     script = Script([(RUN, "P_L012", 5)] * 3 + [(RUN, "P_L012", 50), (RUN, "P_L012", 56), (IDLE, "P_L012", 57)])
-    v = watch_job(script, "P_L012", 57, 60.0, None, poll_s=0.05, clock=clock, sleep=clock.sleep, fast_s=0.0, wake=wake)
+    v = watch_job(script, "P_L012", 57, 60.0, None, poll_s=0.05, clock=clock, sleep=clock.sleep, wake=wake)
     assert v.ok and v.evidence == "running seen" and v.polls == 6
     assert waits == [0.05, 0.05, 0.05]              # woken once; the two pauses after it were sleeps
     assert clock.t == pytest.approx(0.05 * 4)       # 2 whole waits, 0 for the wake, 2 sleeps
 
 
-def test_without_a_wake_the_watch_sleeps_between_polls():
+def test_without_a_wake_the_watch_sleeps_between_polls_fast_at_first():
     clock = FakeClock()
     slept: list[float] = []
 
@@ -182,6 +183,6 @@ def test_without_a_wake_the_watch_sleeps_between_polls():
         slept.append(s)
         clock.t += s
 
-    v = watch_job(Script([(RUN, "P_L012", 5), (IDLE, "P_L012", 57)]), "P_L012", 57, 60.0, None, poll_s=0.05,
-                  clock=clock, sleep=sleep, fast_s=0.0)
-    assert v.ok and slept == [0.05]
+    v = watch_job(Script([(RUN, "P_L012", 5), (RUN, "P_L012", 6), (IDLE, "P_L012", 57)]), "P_L012", 57, 60.0,
+                  None, poll_s=0.05, clock=clock, sleep=sleep, fast_s=0.001)
+    assert v.ok and slept == [0.001, 0.05]     # 1 ms polls within fast_s, then poll_s

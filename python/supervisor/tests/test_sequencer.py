@@ -53,7 +53,7 @@ class Controller:
     def upload(self, files):
         self.uploaded.append(sorted(files))
 
-    def run_job(self, name, end_line, timeout_s, health=None):
+    def run_job(self, name, end_line, timeout_s, health=None, wake=None):
         self.started.append(name)
         self.end_lines.append(end_line)
         self.log.append(f"run {name}")
@@ -246,9 +246,9 @@ def test_the_daemon_lost_during_the_job_pauses_at_once(tmp_path):
     ctl = Controller()
     orig = ctl.run_job
 
-    def run_job(name, end_line, timeout_s, health=None):
+    def run_job(name, end_line, timeout_s, health=None, wake=None):
         d.is_alive = False          # the daemon dies while the job runs
-        return orig(name, end_line, timeout_s, health)
+        return orig(name, end_line, timeout_s, health, wake)
     ctl.run_job = run_job
     with pytest.raises(Paused, match="layer 0: weld job: the daemon is gone"):
         Sequencer(store, Plan(), ctl, d, SETTINGS, lambda i, pl, v: Written(i)).run()

@@ -70,8 +70,6 @@ def history_from_store(store: Any, plan_layer: Callable[[int], dict], upto: int)
     """Layers 0..upto-1 that have measured heights, from the build store and the plan."""
     out: list[LayerData] = []
     for j, v_cmd, height, error in store.measured_layers(upto):
-        if height.size == 0:
-            continue
         pl = plan_layer(j)
         # copies: the store keeps what it read (BuildStore.measured_layers), a controller may change its own
         out.append(LayerData(j, int(pl["direction"]), bool(pl.get("is_base", False)), np.array(v_cmd, float),

@@ -150,8 +150,7 @@ class Dx200Client:
                  validation=None) -> None:
         self.host, self.command_port, self.ftp_port = host, command_port, ftp_port
         self.ftp_user, self.ftp_password, self.timeout_s = ftp_user, ftp_password, timeout_s
-        self.validation = validation
-        self._checks: tuple[object, object] | None = None   #: (validation, it with its limits read)   # arcloop.inform.ValidationConfig or None (defaults)
+        self.validation = validation   # arcloop.inform.ValidationConfig or None (defaults)
         self._sock: socket.socket | None = None
         self._buf = b""
 
@@ -338,20 +337,12 @@ class Dx200Client:
         named = [(str(n) if str(n).upper().endswith(".JBI") else f"{n}.JBI", text) for n, text in files.items()]
         return self._upload(named, replace)
 
-    def _upload_checks(self):
-        """``validation`` with the machine limits read once per client (not for each job uploaded)."""
-        from arcloop.inform import with_limits
-
-        if self._checks is None or self._checks[0] is not self.validation:
-            self._checks = (self.validation, with_limits(self.validation))
-        return self._checks[1]
-
     def _upload(self, files: list[tuple[str, str]], replace: bool) -> list[str]:
         from arcloop.inform import check_text
 
         staged: list[tuple[str, bytes]] = []
         for fname, text in files:
-            result = check_text(text, fname, self._upload_checks(), file_name=fname)
+            result = check_text(text, fname, self.validation, file_name=fname)
             if not result.ok:
                 raise JobRejected(fname, [i.format(fname) for i in result.errors])
             staged.append((fname, text.replace("\r\n", "\n").replace("\n", "\r\n").encode("ascii")))

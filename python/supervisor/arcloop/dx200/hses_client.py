@@ -91,7 +91,6 @@ class HsesClient:
         self.retries = int(retries)
         self.file_timeout_s = float(file_timeout_s if file_timeout_s is not None else max(timeout_s, 1.0))
         self.validation = validation
-        self._checks: tuple[object, object] | None = None   #: (validation, it with its limits read)
         self._sock: socket.socket | None = None
         self._fsock: socket.socket | None = None
         self._lock = threading.RLock()
@@ -446,14 +445,6 @@ class HsesClient:
         """File delete (service 0x09)."""
         self._file_exchange(hses.FILE_DELETE, name)
 
-    def _upload_checks(self):
-        """``validation`` with the machine limits read once per client (not for each job uploaded)."""
-        from arcloop.inform import with_limits
-
-        if self._checks is None or self._checks[0] is not self.validation:
-            self._checks = (self.validation, with_limits(self.validation))
-        return self._checks[1]
-
     def upload_job(self, name_or_path: str | Path, text: str | None = None, replace: bool = True) -> str:
         """Validates and writes one job (``text``, or the file at ``name_or_path``); returns its file name.
 
@@ -469,7 +460,7 @@ class HsesClient:
             fname = str(name_or_path)
             if not fname.upper().endswith(".JBI"):
                 fname += ".JBI"
-        result = check_text(text, fname, self._upload_checks(), file_name=fname)
+        result = check_text(text, fname, self.validation, file_name=fname)
         if not result.ok:
             raise JobRejected(fname, [i.format(fname) for i in result.errors])
         data = text.replace("\r\n", "\n").replace("\n", "\r\n").encode("ascii")

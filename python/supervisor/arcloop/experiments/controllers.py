@@ -104,7 +104,7 @@ class WaitingCell(InProcessCell):
         self._waits[job.main] = float(seconds)
         return job
 
-    def run_job(self, name: str, end_line: int, timeout_s: float, health: Any = None) -> JobVerdict:
+    def run_job(self, name: str, end_line: int, timeout_s: float, health: Any = None, wake: Any = None) -> JobVerdict:
         if name in self._waits:
             self.plant.cool(self._waits.pop(name))
             return JobVerdict(job=name, ok=True, saw_running=True, end_line=end_line, last_job=name,

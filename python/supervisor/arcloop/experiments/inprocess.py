@@ -100,7 +100,7 @@ class InProcessCell:
     def stop(self) -> dict[str, Any]:
         return {"commands": [], "confirmed": True}   # the in-process plant never moves on its own
 
-    def run_job(self, name: str, end_line: int, timeout_s: float, health: Any = None) -> JobVerdict:
+    def run_job(self, name: str, end_line: int, timeout_s: float, health: Any = None, wake: Any = None) -> JobVerdict:
         self._deposit(name)
         return JobVerdict(job=name, ok=True, saw_running=True, end_line=end_line, last_job=name, last_line=end_line)
 

@@ -13,8 +13,7 @@ Controller constants (pulses per degree, name and line limits) are in :mod:`arcl
 """
 from arcloop.inform.job import Instruction, Job, Motion, Position, format_job, split_position_name
 from arcloop.inform.parser import InformSyntaxError, parse_instruction, parse_job
-from arcloop.inform.validate import (CheckResult, Issue, ValidationConfig, check_file, check_text, job_name_problem, validate,
-                                     with_limits)
+from arcloop.inform.validate import CheckResult, Issue, ValidationConfig, check_file, check_text, job_name_problem, validate
 from arcloop.inform.from_plan import camera_job_from_plan, layer_job_from_plan
 from arcloop.inform.names import layer_job_name, layer_job_names
 from arcloop.inform.writer import (DRY_RUN_COMMENT, JobWriteError, LayerJob, WriterConfig, WrittenJobs, format_speed,
@@ -22,6 +21,6 @@ from arcloop.inform.writer import (DRY_RUN_COMMENT, JobWriteError, LayerJob, Wri
 
 __all__ = ["Instruction", "Job", "Motion", "Position", "format_job", "split_position_name", "InformSyntaxError",
            "parse_instruction", "parse_job", "CheckResult", "Issue", "ValidationConfig", "check_file", "check_text",
-           "job_name_problem", "validate", "with_limits", "JobWriteError", "LayerJob", "WriterConfig", "WrittenJobs", "format_speed",
+           "job_name_problem", "validate", "JobWriteError", "LayerJob", "WriterConfig", "WrittenJobs", "format_speed",
            "sanitize_job_name", "write_layer_job", "layer_job_from_plan", "camera_job_from_plan", "layer_job_name",
            "layer_job_names", "DRY_RUN_COMMENT", "format_timer", "layer_job_lines", "write_camera_job"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from arcloop.dx200 import constants as dx
@@ -45,14 +45,6 @@ class ValidationConfig:
     limits: dict[str, MachineLimits] | None = None  #: None: load_machine_limits() (URDF, else table)
     limit_tolerance_rad: float = 1e-6
     require_unused_free: bool = True               #: unused positions are errors (else warnings)
-
-
-def with_limits(config: ValidationConfig | None) -> ValidationConfig:
-    """``config`` (None: the defaults) with its machine limits read now if it has none: a client that
-    validates every job it uploads reads the URDFs once, not for each job (half of a layer's upload on
-    the twin, docs/benchmarks.md)."""
-    cfg = config if config is not None else ValidationConfig()
-    return cfg if cfg.limits is not None else replace(cfg, limits=load_machine_limits())
 
 
 @dataclass

@@ -100,7 +100,9 @@ class TwinOptions:
 
 def with_cell_limits(client: Any, config: CellConfig) -> None:
     """The client validates every job it uploads against the cell's own URDF (its config's ``urdf``), not
-    the repository's: a cell whose machines have narrower limits refuses the job before it is sent."""
+    the repository's: a cell whose machines have narrower limits refuses the job before it is sent. Read
+    once here: a client without limits parses the URDFs again for each upload (half of a layer's upload on
+    the twin in a py-spy profile)."""
     from arcloop.dx200.joint_limits import load_machine_limits
     from arcloop.inform import ValidationConfig
 
@@ -146,11 +148,7 @@ class ControllerLink:
 
     def run_job(self, name: str, end_line: int, timeout_s: float, health: HealthCheck | None = None,
                 wake: Callable[[float], bool] | None = None) -> JobVerdict:
-        # A job whose end something else announces (wake: the weld job, by the daemon's heights) needs no fast
-        # polls after its START: they are for the short jobs (a camera move, a wait), and each costs the
-        # controller a request (on the twin, GIL time of its clock thread).
-        return watch_job(self.client, name, end_line, timeout_s, health, poll_s=self.poll_s, wake=wake,
-                         **({"fast_s": 0.0} if wake is not None else {}))
+        return watch_job(self.client, name, end_line, timeout_s, health, poll_s=self.poll_s, wake=wake)
 
     def stop(self) -> dict[str, Any]:
         """HOLD, then servo off, then RSTATS to confirm; every command and reply is returned

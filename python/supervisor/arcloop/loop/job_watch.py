@@ -67,9 +67,11 @@ def watch_job(client: Any, name: str, end_line: int, timeout_s: float, health: H
 
     ``wake(s)``: instead of the sleep between two polls, waits up to ``s`` and says True when something
     else saw the job end (the daemon, from the state stream): the next poll comes at once, not up to
-    ``poll_s`` later. Once: after it the polls keep their pace. The verdict is the controller's all the same."""
+    ``poll_s`` later. Once: after it the polls keep their pace. A job whose end a wake announces (the weld
+    job) has no fast polls: each is a request to the controller. The verdict is the controller's all the same."""
     from arcloop.dx200.client import Dx200Refused
 
+    announced = wake is not None   # a wake says when the job ends: no fast polls to catch a short one
     v = JobVerdict(job=name, ok=False, end_line=end_line)
     t0 = clock()
     # Where the cursor stood before START: a job too short to be seen running (a camera move or a wait on
@@ -138,7 +140,7 @@ def watch_job(client: Any, name: str, end_line: int, timeout_s: float, health: H
             v.reason = f"job {name} did not end within {timeout_s:g} s (still running at line {pos.line})"
             v.was_running = running
             break
-        pause = fast_poll_s if clock() - t0 < fast_s else poll_s
+        pause = fast_poll_s if not announced and clock() - t0 < fast_s else poll_s
         if wake is None:
             sleep(pause)
         elif wake(pause):

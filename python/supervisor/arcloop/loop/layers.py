@@ -30,20 +30,20 @@ class PlanLayers:
         self.layers = layers
         X_WS0 = core.forward_kinematics(model, "d500b", np.asarray(plan.q_pos[0, 0], float))
         self.X_SP = np.linalg.inv(X_WS0) @ np.asarray(plan.X_WP[0], float)
-        # the part's geometry, the same for every layer (the control law asks for every earlier layer)
-        self._geometry = {"axis_point_mm": np.asarray(plan.axis_point_P, float).tolist(),
-                          "axis_dir": np.asarray(plan.axis_dir_P, float).tolist(),
+        # the part's geometry, the same for every layer (the control law asks for every earlier layer);
+        # tuples: each layer's dict shares them, nobody can change them (the daemon gets them as JSON lists)
+        self._geometry = {"axis_point_mm": tuple(np.asarray(plan.axis_point_P, float).tolist()),
+                          "axis_dir": tuple(np.asarray(plan.axis_dir_P, float).tolist()),
                           "layer_angle_rad": float(plan.layer_angle_rad),
-                          "base_thickness_mm": float(plan.base_thickness_mm), "X_SP": self.X_SP.tolist()}
+                          "base_thickness_mm": float(plan.base_thickness_mm),
+                          "X_SP": tuple(tuple(r) for r in self.X_SP.tolist())}
 
     def layer(self, i: int) -> dict:
         p = self.plan
         offset = float(self.store.meta("height_offset_mm", 0.0))
         return {"h_d": p.h_d[i], "dh_nom": p.dh_nom[i], "v_nom": p.v_nom[i], "direction": int(p.directions[i]),
                 "is_base": bool(p.is_base[i]),
-                "geometry": {**self._geometry, "axis_point_mm": list(self._geometry["axis_point_mm"]),
-                             "axis_dir": list(self._geometry["axis_dir"]),
-                             "X_SP": [list(r) for r in self._geometry["X_SP"]], "height_offset_mm": offset}}
+                "geometry": {**self._geometry, "height_offset_mm": offset}}
 
 
 class PlanJobWriter:

@@ -205,8 +205,7 @@ class Sequencer:
 
     def _heights_wake(self, i: int) -> Callable[[float], bool] | None:
         """The job watch's wake for layer ``i``'s weld job: waits up to s for the layer's heights (None: a
-        daemon that cannot say). On a twin at 100x the watch's 20 ms polls were ~10 ms of each layer's wall
-        time after its job ended (docs/benchmarks.md)."""
+        daemon that cannot say): the watch's next poll comes when the heights are in, not up to poll_s later."""
         wait = getattr(self.daemon, "wait_heights", None)
         if wait is None:
             return None
@@ -219,8 +218,7 @@ class Sequencer:
         end = end_line_of(written.files[fname], name)
         # the weld job: the daemon's heights (it saw the job end in the state stream) bring the next poll forward
         wake = self._heights_wake(i) if watch_streams else None
-        verdict = self.controller.run_job(name, end, self.s.job_timeout_s, self._health(watch_streams),
-                                          **({"wake": wake} if wake is not None else {}))
+        verdict = self.controller.run_job(name, end, self.s.job_timeout_s, self._health(watch_streams), wake)
         self.store.event("job_verdict", f"{what} job {name}: {'ran to its END' if verdict.ok else verdict.reason}",
                          layer=i, data=verdict.as_dict())
         if not verdict.ok:
