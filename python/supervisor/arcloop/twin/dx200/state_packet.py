@@ -4,7 +4,7 @@ The packet layout (34 little-endian int32 words) and its arithmetic have one own
 (``arcloop.dx200.state``; ``Dx200StateFromRad`` in ``dx200_state.h``): pulses = rint(deg x pulses per
 degree), 0.0001 deg = rint(deg x 1e4), the clock word controller time in ms. :class:`PacketEncoder`
 hands it the joints and the status words in one call: the same bytes as
-``dx_state.encode(state.packet())`` (tests/test_dx200_state_packet.py), 2.0 us a packet against 4.8 us
+``dx_state.encode(state.packet())`` (tests/test_dx200_state_packet.py), 2.3 us a packet against 5.2 us
 for the probed-layout Python encoder it replaced (bench/twin_clock_bench.py prints both).
 """
 from __future__ import annotations
