@@ -23,6 +23,33 @@ inline std::uint16_t ClipCount(float x, float hi) {
   return static_cast<std::uint16_t>(c);
 }
 
+// The row loops, also built for AVX2 and picked at load time where the CPU has it (GCC's function
+// multiversioning): four doubles per instruction instead of two. AVX2 without FMA: the compiler cannot
+// fuse a multiply and an add, so every pixel is rounded as the reference rounds it, on any CPU.
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define ARCLOOP_ROW_CLONES __attribute__((target_clones("avx2", "default")))
+#else
+#define ARCLOOP_ROW_CLONES
+#endif
+
+// row[k] += gv gu[k] (in double, stored as float32)
+ARCLOOP_ROW_CLONES void AddGaussianRow(float* row, const double* gu, double gv, int n) {
+  for (int k = 0; k < n; ++k) row[k] = static_cast<float>(static_cast<double>(row[k]) + gv * gu[k]);
+}
+
+// row[k] += gv gu[k] + halo t^1.5, t = 1 / (1 + (du2[k] + dv2) inv_r2)
+ARCLOOP_ROW_CLONES void AddGaussianHaloRow(float* row, const double* gu, const double* du2, double gv, double dv2,
+                                           double inv_r2, double halo, int n) {
+  for (int k = 0; k < n; ++k) {
+    const double t = 1.0 / (1.0 + (du2[k] + dv2) * inv_r2);
+    row[k] = static_cast<float>(static_cast<double>(row[k]) + (gv * gu[k] + halo * (t * std::sqrt(t))));
+  }
+}
+
+ARCLOOP_ROW_CLONES void ClipRow(const float* in, std::uint16_t* out, std::size_t n, float hi) {
+  for (std::size_t i = 0; i < n; ++i) out[i] = ClipCount(in[i], hi);
+}
+
 }  // namespace
 
 bool IrRasterizer::Patch(const IrBlob& b, IrPatch* p) const {
@@ -61,16 +88,10 @@ void IrRasterizer::Draw(const IrBlob& b) {
     const double gv = b.amp * std::exp(-0.5 * ((dv / b.sigma_v) * (dv / b.sigma_v)));
     const double dv2 = dv * dv;
     float* row = frame_.data() + static_cast<std::size_t>(v) * static_cast<std::size_t>(width_) + ul;
-    const double* gu = gu_.data();
-    const double* du2 = du2_.data();
-    if (halo) {
-      for (int k = 0; k < nu; ++k) {
-        const double t = 1.0 / (1.0 + (du2[k] + dv2) * inv_r2);
-        row[k] = static_cast<float>(static_cast<double>(row[k]) + (gv * gu[k] + b.halo * (t * std::sqrt(t))));
-      }
-    } else {
-      for (int k = 0; k < nu; ++k) row[k] = static_cast<float>(static_cast<double>(row[k]) + gv * gu[k]);
-    }
+    if (halo)
+      AddGaussianHaloRow(row, gu_.data(), du2_.data(), gv, dv2, inv_r2, b.halo, nu);
+    else
+      AddGaussianRow(row, gu_.data(), gv, nu);
   }
 }
 
@@ -81,8 +102,7 @@ IrRasterStatus IrRasterizer::Render(const float* background, std::size_t backgro
     return IrRasterStatus::kBadSize;
   std::copy(background, background + background_size, frame_.begin());
   for (std::size_t k = 0; k < n_blobs; ++k) Draw(blobs[k]);
-  const float hi = static_cast<float>(saturation);
-  for (std::size_t i = 0; i < frame_.size(); ++i) out[i] = ClipCount(frame_[i], hi);
+  ClipRow(frame_.data(), out, frame_.size(), static_cast<float>(saturation));
   return IrRasterStatus::kOk;
 }
 
@@ -127,7 +147,7 @@ IrRasterStatus IrRasterizer::RenderOn(std::size_t background, const IrBlob* blob
   for (std::size_t k = 0; k < n_blobs; ++k) Draw(blobs[k]);
   for (int v = box.v_begin; v < box.v_end; ++v) {
     const std::size_t at = static_cast<std::size_t>(v) * w + static_cast<std::size_t>(box.u_begin);
-    for (std::size_t i = at; i < at + span; ++i) out[i] = ClipCount(frame_[i], saturation_);
+    ClipRow(frame_.data() + at, out + at, span, saturation_);
   }
   return IrRasterStatus::kOk;
 }

@@ -3,11 +3,14 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <algorithm>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "arcloop/camera/frame_message.h"
 #include "arcloop/camera/ir_rasterizer.h"
+#include "arcloop/camera/ir_scene.h"
 #include "arcloop/util/throw.h"
 #include "bindings.h"
 
@@ -36,6 +39,30 @@ const arcloop::IrBlob* BlobTable(const py::array_t<double, py::array::c_style | 
   *n_out = n;
   return table;
 }
+
+// The IrSceneConfig field of each keyword (RendererConfig's names).
+const std::vector<std::pair<const char*, double arcloop::IrSceneConfig::*>>& SceneFields() {
+  using C = arcloop::IrSceneConfig;
+  static const std::vector<std::pair<const char*, double C::*>> fields = {
+      {"core_peak_counts", &C::core_peak_counts}, {"core_sigma_u_px", &C::core_sigma_u_px},
+      {"core_sigma_v_px", &C::core_sigma_v_px}, {"halo_counts", &C::halo_counts},
+      {"halo_radius_px", &C::halo_radius_px}, {"peak_jitter", &C::peak_jitter},
+      {"part_glow_counts", &C::part_glow_counts}, {"spatter_per_frame", &C::spatter_per_frame},
+      {"spatter_radius_px", &C::spatter_radius_px}, {"dropout_probability", &C::dropout_probability},
+      {"arc_invisible_probability", &C::arc_invisible_probability}, {"saturation_counts", &C::saturation_counts},
+      {"reflection_fraction", &C::reflection_fraction}, {"saturation_probability", &C::saturation_probability},
+      {"saturation_gain", &C::saturation_gain}};
+  return fields;
+}
+
+const double* Uniforms(const py::array_t<double, py::array::c_style | py::array::forcecast>& uniforms) {
+  if (uniforms.ndim() != 1 || static_cast<std::size_t>(uniforms.shape(0)) != arcloop::kIrSceneUniforms)
+    throw arcloop::InvalidArgument("uniforms: expected " + std::to_string(arcloop::kIrSceneUniforms) +
+                                   " values in [0, 1) (core.IR_SCENE_UNIFORMS)");
+  return uniforms.data();
+}
+
+using Blobs = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 }  // namespace
 
@@ -122,5 +149,118 @@ ARCLOOP_PYBIND(ir_rasterizer) {
           py::arg("job_line") = -1, py::arg("layer") = -1, py::arg("flags") = 0,
           "The camera-frame message (bytes, arcloop/camera/frame_message.h) of held background `background` plus "
           "the blobs (as render), clipped to the saturation given to set_backgrounds; the same pixels as render. "
-          "ValueError on a background not held or a bad blob table.");
+          "ValueError on a background not held or a bad blob table.")
+      .def(
+          "render_scene",
+          [](IrRasterizer& r, const arcloop::IrSceneConfig& scene, py::array_t<double, py::array::c_style | py::array::forcecast> uniforms,
+             double u, double v, double mirror_u, double mirror_v, double hotness, bool arc_on, const Blobs& trail,
+             std::int64_t timestamp_ns, std::uint64_t frame_index, std::int32_t job_line, std::int32_t layer,
+             int arc_on_flag, int visible_flag) {
+            const double* uni = Uniforms(uniforms);
+            arcloop::IrBlob trail_stack[kStackBlobs];
+            std::vector<IrBlob> trail_heap;
+            std::size_t n_trail = 0;
+            const IrBlob* trail_table = BlobTable(trail, trail_stack, &trail_heap, &n_trail);
+            arcloop::IrBlob stack[kStackBlobs + arcloop::kIrSceneMaxOwnBlobs];
+            std::vector<IrBlob> heap;
+            IrBlob* blobs = stack;
+            const std::size_t capacity = n_trail + arcloop::kIrSceneMaxOwnBlobs;
+            if (capacity > kStackBlobs + arcloop::kIrSceneMaxOwnBlobs) {
+              heap.resize(capacity);
+              blobs = heap.data();
+            }
+            arcloop::IrSceneInput in;
+            in.arc_uv = Eigen::Vector2d(u, v);
+            in.mirror_uv = Eigen::Vector2d(mirror_u, mirror_v);
+            in.hotness = hotness;
+            in.arc_on = arc_on;
+            const arcloop::IrSceneDecision d = arcloop::DecideIrScene(scene, in, uni, r.background_count(), trail_table,
+                                                                      n_trail, blobs, capacity);
+            if (r.background_count() == 0)
+              throw arcloop::InvalidArgument("render_scene: no backgrounds held (set_backgrounds)");
+            const std::size_t pixels = static_cast<std::size_t>(r.width()) * static_cast<std::size_t>(r.height());
+            const std::size_t size = arcloop::kFrameHeaderSize + 2 * pixels;
+            py::bytes out =
+                py::reinterpret_steal<py::bytes>(PyBytes_FromStringAndSize(nullptr, static_cast<py::ssize_t>(size)));
+            if (!out) throw py::error_already_set();
+            char* p = PyBytes_AS_STRING(out.ptr());
+            arcloop::FrameHeader h;
+            h.width = static_cast<std::uint16_t>(r.width());
+            h.height = static_cast<std::uint16_t>(r.height());
+            h.dtype = arcloop::kFrameDtypeUint16;
+            h.flags = static_cast<std::uint8_t>(((arc_on ? arc_on_flag : 0) | (d.visible ? visible_flag : 0)) & 0xFF);
+            h.timestamp_ns = timestamp_ns;
+            h.frame_index = frame_index;
+            h.job_line = job_line;
+            h.layer = layer;
+            arcloop::WriteFrameHeader(h, p);
+            {
+              // the bytes object is ours alone until returned: the twin's other threads run meanwhile
+              py::gil_scoped_release release;
+              r.RenderOn(d.background, blobs, d.n_blobs,
+                         reinterpret_cast<std::uint16_t*>(p + arcloop::kFrameHeaderSize), pixels);
+            }
+            return py::make_tuple(std::move(out), d.visible, d.delivered, static_cast<int>(h.flags));
+          },
+          py::arg("scene"), py::arg("uniforms"), py::arg("u"), py::arg("v"), py::arg("mirror_u"), py::arg("mirror_v"),
+          py::arg("hotness"), py::arg("arc_on"), py::arg("trail"), py::arg("timestamp_ns"), py::arg("frame_index"),
+          py::arg("job_line"), py::arg("layer"), py::arg("arc_on_flag"), py::arg("visible_flag"),
+          "One whole frame: the scene's decisions (IrScene.decide) from the frame's uniforms and the arc's (u, v) "
+          "and its mirror's (px; NaN: none), drawn into the camera-frame message (as render_message), the flags "
+          "(arc_on_flag if arc_on, visible_flag if the arc is drawn). Returns (message bytes, visible, delivered, "
+          "flags). ValueError on bad uniforms or trail table, or no backgrounds held.");
+
+
+  py::class_<arcloop::IrSceneConfig>(m, "IrScene",
+                                     "The twin IR camera's scene parameters (RendererConfig's): what decide and "
+                                     "IrRasterizer.render_scene use (arcloop/camera/ir_scene.h).")
+      .def(py::init([](const py::kwargs& kw) {
+             arcloop::IrSceneConfig c;
+             for (const auto& item : kw) {
+               const std::string key = py::str(item.first);
+               bool known = false;
+               for (const auto& [name, field] : SceneFields()) {
+                 if (key == name) {
+                   c.*field = item.second.cast<double>();
+                   known = true;
+                 }
+               }
+               if (!known) throw arcloop::InvalidArgument("IrScene: unknown parameter '" + key + "'");
+             }
+             return c;
+           }),
+           "IrScene(**parameters): RendererConfig's scene fields by name (unknown names: ValueError).")
+      .def(
+          "decide",
+          [](const arcloop::IrSceneConfig& c, py::array_t<double, py::array::c_style | py::array::forcecast> uniforms,
+             double u, double v, double mirror_u, double mirror_v, double hotness, bool arc_on, std::size_t n_backgrounds,
+             const Blobs& trail) {
+            const double* uni = Uniforms(uniforms);
+            arcloop::IrBlob trail_stack[kStackBlobs];
+            std::vector<arcloop::IrBlob> trail_heap;
+            std::size_t n_trail = 0;
+            const arcloop::IrBlob* trail_table = BlobTable(trail, trail_stack, &trail_heap, &n_trail);
+            std::vector<arcloop::IrBlob> blobs(n_trail + arcloop::kIrSceneMaxOwnBlobs);
+            arcloop::IrSceneInput in;
+            in.arc_uv = Eigen::Vector2d(u, v);
+            in.mirror_uv = Eigen::Vector2d(mirror_u, mirror_v);
+            in.hotness = hotness;
+            in.arc_on = arc_on;
+            const arcloop::IrSceneDecision d =
+                arcloop::DecideIrScene(c, in, uni, n_backgrounds, trail_table, n_trail, blobs.data(), blobs.size());
+            py::array_t<double> table({static_cast<py::ssize_t>(d.n_blobs), static_cast<py::ssize_t>(8)});
+            double* t = table.mutable_data();
+            for (std::size_t k = 0; k < d.n_blobs; ++k) {
+              const arcloop::IrBlob& b = blobs[k];
+              const double row[8] = {b.u0, b.v0, b.amp, b.sigma_u, b.sigma_v, b.halo, b.halo_radius, b.reach};
+              std::copy(row, row + 8, t + 8 * k);
+            }
+            return py::make_tuple(d.background, d.visible, d.delivered, table);
+          },
+          py::arg("uniforms"), py::arg("u"), py::arg("v"), py::arg("mirror_u"), py::arg("mirror_v"), py::arg("hotness"),
+          py::arg("arc_on"), py::arg("n_backgrounds"), py::arg("trail"),
+          "(background index, visible, delivered, (N, 8) blob table) of one frame: the core's decisions, for "
+          "checking them against the renderer's reference.");
+  m.attr("IR_SCENE_UNIFORMS") = arcloop::kIrSceneUniforms;
+  m.attr("IR_SCENE_MAX_SPATTER") = arcloop::kIrSceneMaxSpatter;
 }

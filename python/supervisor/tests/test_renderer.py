@@ -72,6 +72,73 @@ def test_the_core_rasterizer_draws_the_numpy_reference_frames():
     assert got[239, 319] == 65535 and got[80, 100] > 30000
 
 
+def test_the_core_decides_the_reference_frames_to_the_last_bit():
+    """The core's per-frame decisions (core.IrScene.decide, arcloop/camera/ir_scene.h) against the renderer's
+    reference (Renderer.decide) on the same uniforms: the same background, visibility, delivery and blob table,
+    bit for bit, with every effect on (reflection, saturated flashes, heavy spatter), the arc and its mirror
+    off the sensor, and a trail."""
+    from arcloop import core
+    from arcloop.twin.renderer import _SCENE_FIELDS, IR_SCENE_UNIFORMS
+
+    cfg = RendererConfig(spatter_per_frame=4.0, reflection_fraction=0.3, saturation_probability=0.2,
+                         arc_invisible_probability=0.1, dropout_probability=0.1, peak_jitter=0.2)
+    ref = Renderer(cfg, seed=1, backend="python")
+    scene = core.IrScene(**{k: float(getattr(cfg, k)) for k in _SCENE_FIELDS})
+    rng = np.random.default_rng(5)
+    trail = [(150.0, 120.0, 900.0, 2.0, 2.0, 0.0, 1.0, 3.0), (152.0, 121.0, 700.0, 2.0, 2.0, 0.0, 1.0, 3.0)]
+    seen = set()
+    for k in range(400):
+        uni = rng.random(IR_SCENE_UNIFORMS)
+        u, v = rng.uniform(-20, 340), rng.uniform(-20, 260)
+        if k % 13 == 0:
+            u = float("nan")
+        mu, mv = (u + 3.0, v + 9.0) if k % 3 else (float("nan"), float("nan"))
+        hot, arc_on, tr = float(rng.uniform(-0.5, 3.0)), k % 5 != 0, trail if k % 4 == 0 else []
+        want = ref.decide(uni, u, v, mu, mv, hot, arc_on, tr)
+        got = scene.decide(uni, u, v, mu, mv, hot, arc_on, len(ref._backgrounds),
+                           np.asarray(tr, float).reshape(-1, 8))
+        assert got[:3] == want[:3], k
+        np.testing.assert_array_equal(got[3], np.asarray(want[3], float).reshape(-1, 8))
+        seen.add((want[1], want[2], len(want[3])))
+    assert {vis for vis, _, _ in seen} == {True, False} and {d for _, d, _ in seen} == {True, False}
+    assert max(n for _, _, n in seen) >= 9      # glow, trail, reflection, core and spatter in one frame
+    with pytest.raises(ValueError, match="unknown parameter 'glow'"):
+        core.IrScene(glow=1.0)
+    with pytest.raises(ValueError, match=f"expected {IR_SCENE_UNIFORMS} values"):
+        scene.decide(np.zeros(3), 1.0, 1.0, 0.0, 0.0, 1.0, True, 32, np.zeros((0, 8)))
+
+
+def test_the_frame_draws_have_their_distributions():
+    """The per-frame uniforms' roles give the draws their distributions: the spatter count is Poisson (by
+    inversion: scipy's quantile function at the same uniform), the flicker normal (Box-Muller: mean and spread
+    of the core's peak), and the invisible-arc and dropout rates their probabilities."""
+    from scipy import stats
+
+    from arcloop.twin.renderer import IR_SCENE_MAX_SPATTER, IR_SCENE_UNIFORMS, poisson_by_inversion
+
+    rng = np.random.default_rng(2)
+    for lam in (0.8, 4.0):
+        us = rng.random(4000)
+        got = np.array([poisson_by_inversion(lam, float(x), IR_SCENE_MAX_SPATTER) for x in us])
+        np.testing.assert_array_equal(got, stats.poisson.ppf(us, lam).clip(max=IR_SCENE_MAX_SPATTER))
+    cfg = RendererConfig(peak_jitter=0.1, arc_invisible_probability=0.05, dropout_probability=0.02,
+                         spatter_per_frame=0.0)
+    r = Renderer(cfg, seed=3, backend="python")
+    peaks, visible, delivered = [], 0, 0
+    n = 20000
+    for _ in range(n):
+        _, vis, dlv, blobs = r.decide(r.rng.random(IR_SCENE_UNIFORMS), 160.0, 120.0, float("nan"),
+                                      float("nan"), 1.0, True, [])
+        visible += vis
+        delivered += dlv
+        if vis:
+            peaks.append(blobs[-1][2])
+    peaks = np.asarray(peaks) / cfg.core_peak_counts - 1.0
+    assert abs(peaks.mean()) < 0.004 and abs(peaks.std() - 0.1) < 0.004
+    assert stats.kstest(peaks / 0.1, "norm").pvalue > 1e-3
+    assert abs(1 - visible / n - 0.05) < 0.006 and abs(1 - delivered / n - 0.02) < 0.004
+
+
 def test_the_core_draws_into_the_frame_message():
     """The core's frame is drawn straight into its message: the message is the shared encoder's of the
     same pixels and header (what the reference renderer's frame encodes to), the pixels a read-only view."""

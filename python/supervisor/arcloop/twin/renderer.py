@@ -17,12 +17,14 @@ What is drawn (parameters in :class:`RendererConfig`):
 - dropouts (frames the camera did not deliver: the index advances, nothing is published) and
   arc-off frames (arc commanded on but not visible: short-circuits; or the arc is off).
 
-Drawing: :meth:`Renderer.render` decides the frame (the random draws, where each blob goes and how
-bright) and hands the blobs to a backend that draws them onto the background: ``"core"``, the C++
-``arcloop.core.IrRasterizer`` (the default when the core is built), or ``"python"``, the NumPy reference
-(:meth:`Renderer._blob`). Both compute each blob in float64 and add it into the float32 frame in the same
-order; tests/test_renderer.py holds them to within one count per pixel (an ulp of ``exp`` at a truncation
-edge).
+Drawing: :meth:`Renderer.render` takes the frame's random draws in one call (``IR_SCENE_UNIFORMS``
+uniforms, each with a fixed role: arcloop/camera/ir_scene.h), then a backend decides the frame from them
+(whether the arc is visible, the frame delivered, where each blob goes and how bright) and draws the blobs
+onto a held background: ``"core"``, the C++ ``arcloop.core.IrRasterizer.render_scene`` (the default when the
+core is built), one call into the frame message; or ``"python"``, the NumPy reference (:meth:`Renderer.decide`,
+:meth:`Renderer._blob`). Both decide with the same arithmetic, compute each blob in float64 and add it into
+the float32 frame in the same order; tests/test_renderer.py holds them to within one count per pixel (an ulp
+of ``exp`` at a truncation edge).
 
 Geometry: the caller gives the arc point and the bead trail in the camera frame C (mm,
 OpenCV convention: z along the optical axis, x right, y down); they come from the emulator's
@@ -47,6 +49,28 @@ log = logging.getLogger("arcloop.twin.renderer")
 Projector = Callable[[np.ndarray], np.ndarray]   # (N, 3) points in C (mm) -> (N, 2) pixels (u, v)
 
 A320_FX, A320_FY, A320_CX, A320_CY = 724.708, 722.781, 177.986, 137.794
+
+#: uniforms per frame and their roles: arcloop/camera/ir_scene.h (kIrSceneUniforms), the same here
+IR_SCENE_MAX_SPATTER = 16
+IR_SCENE_UNIFORMS = 8 + 4 * IR_SCENE_MAX_SPATTER
+_NO_BLOBS = np.zeros((0, 8))
+_SCENE_FIELDS = ("core_peak_counts", "core_sigma_u_px", "core_sigma_v_px", "halo_counts", "halo_radius_px",
+                 "peak_jitter", "part_glow_counts", "spatter_per_frame", "spatter_radius_px", "dropout_probability",
+                 "arc_invisible_probability", "saturation_counts", "reflection_fraction", "saturation_probability",
+                 "saturation_gain")
+
+
+def poisson_by_inversion(mean: float, u: float, cap: int) -> int:
+    """Poisson(``mean``) of uniform ``u`` in [0, 1) by inversion, at most ``cap`` (the core's
+    PoissonByInversion): the smallest k with u < P(N <= k)."""
+    p = math.exp(-mean)
+    cdf = p
+    k = 0
+    while u >= cdf and k < cap:
+        k += 1
+        p *= mean / k
+        cdf += p
+    return k
 
 
 @dataclass
@@ -207,6 +231,9 @@ class Renderer:
 
                 self._raster = core.IrRasterizer(c.width, c.height)
                 self._header_size = int(core.FRAME_HEADER_SIZE)
+                self._scene_params = core.IrScene(**{k: float(getattr(c, k)) for k in _SCENE_FIELDS})
+                if int(core.IR_SCENE_UNIFORMS) != IR_SCENE_UNIFORMS:
+                    raise AttributeError(f"core.IR_SCENE_UNIFORMS {core.IR_SCENE_UNIFORMS} != {IR_SCENE_UNIFORMS}")
             except (ImportError, AttributeError) as e:   # a core built before the rasterizer
                 if backend == "core":
                     raise ValueError(f"renderer: backend 'core' needs arcloop.core.IrRasterizer ({e})") from None
@@ -242,71 +269,90 @@ class Renderer:
         img[vl:vr, ul:ur] += patch
 
     def render(self, scene: Scene) -> RenderedFrame:
-        """One frame of ``scene`` (advances the frame index)."""
+        """One frame of ``scene`` (advances the frame index). The frame's random draws are one call
+        (``IR_SCENE_UNIFORMS`` uniforms with fixed roles, arcloop/camera/ir_scene.h); the core decides and
+        draws the frame from them in one call, the reference (:meth:`decide`) in Python."""
         c = self.config
         idx = self.index
         self.index += 1
-        rng = self.rng
-        k_background = int(rng.integers(len(self._backgrounds)))
-        # (u0, v0, amp, sigma_u, sigma_v, halo, halo_radius, reach) per blob, in drawing order
-        blobs: list[tuple[float, float, float, float, float, float, float, float]] = []
-
-        def blob(u0: float, v0: float, amp: float, su: float, sv: float, halo: float = 0.0, r0: float = 1.0,
-                 reach: float = 4.0) -> None:
-            blobs.append((float(u0), float(v0), float(amp), float(su), float(sv), float(halo), float(r0), float(reach)))
-
-        arc_uv = None
+        uni = self.rng.random(IR_SCENE_UNIFORMS)
         uv = self.project(np.asarray(scene.p_C_arc, float).reshape(1, 3))[0]
         u, v = float(uv[0]), float(uv[1])   # Python floats: the scalar math below is cheaper on them
+        mu = mv = math.nan
+        if c.reflection_fraction > 0 and scene.p_C_mirror is not None:
+            muv = self.project(np.asarray(scene.p_C_mirror, float).reshape(1, 3))[0]
+            mu, mv = float(muv[0]), float(muv[1])
+        trail = self._trail_blobs(scene)
+        if self.backend == "core":
+            # decided and drawn straight into the frame message: the pixels outside the blobs' box are the
+            # held background's, copied; no uint16 array and no second copy into the message
+            encoded, visible, delivered, flags = self._raster.render_scene(
+                self._scene_params, uni, u, v, mu, mv, float(scene.hotness), bool(scene.arc_on),
+                _NO_BLOBS if not trail else np.asarray(trail, dtype=float), int(scene.t_ns), idx, int(scene.job_line),
+                int(scene.layer), FLAG_ARC_ON, FLAG_ARC_VISIBLE)
+            pixels = np.frombuffer(encoded, np.uint16, offset=self._header_size).reshape(c.height, c.width)
+        else:
+            k_background, visible, delivered, blobs = self.decide(uni, u, v, mu, mv, float(scene.hotness),
+                                                                  bool(scene.arc_on), trail)
+            flags = (FLAG_ARC_ON if scene.arc_on else 0) | (FLAG_ARC_VISIBLE if visible else 0)
+            encoded = None
+            pixels = self.draw(self._backgrounds[k_background], blobs)
+        arc_uv = np.array([u, v]) if visible else None
+        return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, bool(delivered),
+                             encoded)
+
+    def _trail_blobs(self, scene: Scene) -> list[tuple[float, ...]]:
+        """The bead trail cooling behind the arc: one blob per trail point on the sensor."""
+        c = self.config
+        if not scene.p_C_trail.size:
+            return []
+        tuv = self.project(scene.p_C_trail)
+        heat = c.glow_counts * np.exp(-np.asarray(scene.trail_distance_mm, float) / c.glow_decay_mm)
+        # the trail is a line: scale each blob by its share of the line so the peak is glow_counts
+        if len(tuv) > 1:
+            step = np.hypot(*np.diff(tuv, axis=0).T)
+            step = np.append(step, step[-1] if step.size else 1.0)
+            heat = heat * np.clip(np.nan_to_num(step) / (np.sqrt(2 * np.pi) * c.glow_sigma_px), 0.0, 1.0)
+        s = float(c.glow_sigma_px)
+        return [(float(tu), float(tv), float(a), s, s, 0.0, 1.0, 3.0) for (tu, tv), a in zip(tuv, heat)
+                if np.isfinite(tu) and np.isfinite(tv) and a > 20]
+
+    def decide(self, uniforms: np.ndarray, u: float, v: float, mu: float, mv: float, hotness: float, arc_on: bool,
+               trail: list[tuple[float, ...]]) -> tuple[int, bool, bool, list[tuple[float, ...]]]:
+        """The reference of the core's decisions (arcloop/camera/ir_scene.h, the same arithmetic): (background
+        index, arc visible, delivered, blobs in drawing order) of a frame from its uniforms, the arc's (u, v)
+        and its mirror's (mu, mv) on the sensor (px; NaN: not there), the part's hotness and the arc's state.
+        Blob rows: u0, v0, amp, sigma_u, sigma_v, halo, halo_radius, reach."""
+        c = self.config
+        uni = [float(x) for x in uniforms]
+        n_bg = len(self._backgrounds)
+        k_background = min(int(uni[0] * n_bg), n_bg - 1)
+        blobs: list[tuple[float, ...]] = []
         uv_ok = math.isfinite(u) and math.isfinite(v)
         # part glow: a broad, faint warm region around the work (scales with hotness)
         if uv_ok and c.part_glow_counts > 0:
-            blob(u, v + 6.0, c.part_glow_counts * min(max(float(scene.hotness), 0.0), 2.0), 18.0, 10.0, reach=3.0)
-        # bead trail cooling behind the arc
-        if scene.p_C_trail.size:
-            tuv = self.project(scene.p_C_trail)
-            heat = c.glow_counts * np.exp(-np.asarray(scene.trail_distance_mm, float) / c.glow_decay_mm)
-            # the trail is a line: scale each blob by its share of the line so the peak is glow_counts
-            if len(tuv) > 1:
-                step = np.hypot(*np.diff(tuv, axis=0).T)
-                step = np.append(step, step[-1] if step.size else 1.0)
-                heat = heat * np.clip(np.nan_to_num(step) / (np.sqrt(2 * np.pi) * c.glow_sigma_px), 0.0, 1.0)
-            for (tu, tv), a in zip(tuv, heat):
-                if np.isfinite(tu) and np.isfinite(tv) and a > 20:
-                    blob(tu, tv, a, c.glow_sigma_px, c.glow_sigma_px, reach=3.0)
-        visible = scene.arc_on and rng.random() >= c.arc_invisible_probability and uv_ok
+            blobs.append((u, v + 6.0, c.part_glow_counts * min(max(hotness, 0.0), 2.0), 18.0, 10.0, 0.0, 1.0, 3.0))
+        blobs += trail
+        visible = arc_on and uni[1] >= c.arc_invisible_probability and uv_ok
         if visible:
-            peak = c.core_peak_counts * (1.0 + c.peak_jitter * rng.standard_normal())
-            # the new effects draw only when they are on: the default frames keep their random stream
-            if c.saturation_probability > 0 and rng.random() < c.saturation_probability:
+            z = math.sqrt(-2.0 * math.log(1.0 - uni[2])) * math.cos(2.0 * math.pi * uni[3])   # Box-Muller
+            peak = c.core_peak_counts * (1.0 + c.peak_jitter * z)
+            if c.saturation_probability > 0 and uni[4] < c.saturation_probability:
                 peak = c.saturation_counts * c.saturation_gain
-            if c.reflection_fraction > 0 and scene.p_C_mirror is not None:
-                muv = self.project(np.asarray(scene.p_C_mirror, float).reshape(1, 3))[0]
-                mu, mv = float(muv[0]), float(muv[1])
-                if math.isfinite(mu) and math.isfinite(mv):
-                    # drawn first: under the arc where the two overlap; the pool's surface flickers too
-                    amp = min(peak, c.core_peak_counts) * c.reflection_fraction * rng.uniform(0.5, 1.5)
-                    blob(mu, mv, amp, c.core_sigma_u_px * 1.3, c.core_sigma_v_px * 0.8)
-            blob(u, v, peak, c.core_sigma_u_px, c.core_sigma_v_px, halo=c.halo_counts, r0=c.halo_radius_px)
-            arc_uv = np.array([u, v])
-            for _ in range(rng.poisson(c.spatter_per_frame)):
-                r = c.spatter_radius_px * math.sqrt(rng.random()) + 8.0
-                ang = rng.uniform(0, 2 * math.pi)
-                su = rng.uniform(0.4, 0.7)
-                blob(u + r * math.cos(ang), v + r * math.sin(ang), peak * rng.uniform(0.5, 1.1), su, su, reach=3.0)
-        flags = (FLAG_ARC_ON if scene.arc_on else 0) | (FLAG_ARC_VISIBLE if visible else 0)
-        encoded = None
-        if self.backend == "core":
-            # drawn straight into the frame message: the pixels outside the blobs' box are the held
-            # background's, copied; no uint16 array and no second copy into the message
-            encoded = self._raster.render_message(k_background, np.asarray(blobs, dtype=float).reshape(-1, 8),
-                                                  int(scene.t_ns), idx, int(scene.job_line), int(scene.layer), flags)
-            pixels = np.frombuffer(encoded, np.uint16, offset=self._header_size).reshape(c.height, c.width)
-        else:
-            pixels = self.draw(self._backgrounds[k_background], blobs)
-        delivered = rng.random() >= c.dropout_probability
-        return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, delivered,
-                             encoded)
+            if c.reflection_fraction > 0 and math.isfinite(mu) and math.isfinite(mv):
+                # drawn first: under the arc where the two overlap; the pool's surface flickers too
+                amp = min(peak, c.core_peak_counts) * c.reflection_fraction * (0.5 + uni[5])
+                blobs.append((mu, mv, amp, c.core_sigma_u_px * 1.3, c.core_sigma_v_px * 0.8, 0.0, 1.0, 4.0))
+            blobs.append((u, v, peak, c.core_sigma_u_px, c.core_sigma_v_px, c.halo_counts, c.halo_radius_px, 4.0))
+            for k in range(poisson_by_inversion(c.spatter_per_frame, uni[6], IR_SCENE_MAX_SPATTER)):
+                a, b, size, bright = uni[8 + 4 * k:12 + 4 * k]
+                r = c.spatter_radius_px * math.sqrt(a) + 8.0
+                ang = 2.0 * math.pi * b
+                su = 0.4 + 0.3 * size
+                blobs.append((u + r * math.cos(ang), v + r * math.sin(ang), peak * (0.5 + 0.6 * bright), su, su, 0.0,
+                              1.0, 3.0))
+        delivered = uni[7] >= c.dropout_probability
+        return k_background, visible, delivered, blobs
 
     def draw(self, background: np.ndarray, blobs: list[tuple[float, ...]], backend: str | None = None) -> np.ndarray:
         """The uint16 frame: ``background`` (float32 counts) plus ``blobs`` (rows u0, v0, amp, sigma_u, sigma_v,
