@@ -3,8 +3,9 @@
 it, 15,000 flame observations (JSON, one per camera frame) and one 320x240 mono16 IR frame per 30 of them
 (``live.record_frame_every``), through the supervisor's recorder (``FoxglovePublisher``: its flame
 annotations and images), with the writer options the supervisor uses
-(``arcloop.live.session.recording_writer_options``: zstd in the logging thread) next to the SDK's default
-(zstd on its own compression threads) and, for scale, lz4 and no compression, in the same run: CPU seconds
+(``arcloop.live.session.recording_writer_options``: zstd level 1 in the logging thread) next to zstd's
+default level 3 (in the logging thread, and on the SDK's own compression threads, its default) and, for scale,
+lz4 and no compression, in the same run: CPU seconds
 of the process, the longest single hook call (it holds the GIL: every other thread of the supervisor waits
 that long) and the file size.
 
@@ -63,8 +64,9 @@ def main() -> int:
     rng = np.random.default_rng(0)
     # the twin's background: 7500 counts and the sensor's noise (the arc's few hundred pixels change little)
     frames = [(7500 + rng.normal(0, 35, (240, 320))).astype(np.uint16) for _ in range(8)]
-    cases = [("the supervisor's (zstd in the logging thread)", recording_writer_options()),
-             ("baseline: zstd on the SDK's threads (its default)", MCAPWriteOptions()),
+    cases = [("the supervisor's (zstd level 1 in the logging thread)", recording_writer_options()),
+             ("baseline: zstd's default level 3 in the logging thread", MCAPWriteOptions(compression_threads=0)),
+             ("baseline: zstd level 3 on the SDK's threads (its default)", MCAPWriteOptions()),
              ("lz4", MCAPWriteOptions(compression=MCAPCompression.Lz4)),
              ("no compression", MCAPWriteOptions(compression=None))]
     for name, opts in cases:

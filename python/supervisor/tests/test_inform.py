@@ -372,3 +372,26 @@ def test_a_cells_own_urdf_file_gives_its_limits_to_the_uploads(tmp_path, layer_t
     with_cell_limits(client, load_cell_config(cfg_file))
     with pytest.raises(JobRejected, match="joint-limit.*my_cell.urdf"):
         client.upload_jobs({"L1.JBI": layer_text})
+
+
+def test_pulse_position_lines_parse_the_same_on_the_fast_path(layer_text):
+    """A pulse position line as the writer puts it (integers, commas, no spaces) is read in one match; the
+    values, their texts and the errors are those of the general path (spaces, signs, decimals, junk)."""
+    from arcloop.inform.parser import InformSyntaxError, parse_job
+
+    lines = layer_text.split("\r\n")
+    at = _line_of(lines, "C00007=") - 1
+    variants = {"C00007=1,-2,+3,0,-0,600000": (1, -2, 3, 0, 0, 600000),
+                "C00007=1, -2 ,+3,0,-0,600000": (1, -2, 3, 0, 0, 600000)}
+    for line, want in variants.items():
+        lines[at] = line
+        job = parse_job("\r\n".join(lines), "x.JBI")
+        p = next(p for p in job.positions if p.kind == "C" and p.index == 7)
+        assert p.values == want and all(type(v) is int for v in p.values)
+        assert p.value_texts == tuple(t.strip() for t in line.split("=", 1)[1].split(","))
+    for bad, why in (("C00007=1,2,3.5,4,5,6", "pulse values must be integers"), ("C00007=1,2,,4,5,6", "numbers"),
+                     ("C00007=1,2,3,4,5,6,", "numbers"), ("C00007=1,2,0x3,4,5,6", "numbers")):
+        lines[at] = bad
+        with pytest.raises(InformSyntaxError, match=why) as e:
+            parse_job("\r\n".join(lines), "x.JBI")
+        assert e.value.line == at + 1

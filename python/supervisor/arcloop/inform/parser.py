@@ -13,6 +13,9 @@ from arcloop.inform.job import KNOWN_OPS, MOTION_OPS, Instruction, Job, Motion, 
 
 _POS_LINE = re.compile(r"^(C|BC|EC|P|BP|EX)(\d+)=(.*)$")
 _NUMBER = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
+_INTEGER = re.compile(r"^[+-]?\d+$")
+# a pulse position's values as the writer puts them (integers, commas, no spaces): one match for the line
+_INTEGER_LIST = re.compile(r"[+-]?\d+(?:,[+-]?\d+)*")
 _SPEED_TAGS = ("V", "VJ", "VR", "VE")
 
 
@@ -141,12 +144,18 @@ def parse_job(text: str, source: str = "<job>") -> Job:
             if not m:
                 raise InformSyntaxError(source, ln, f"expected a position 'C00000=p1,...' or a '///' line, got {s!r}")
             kind, digits, vals = m.group(1), m.group(2), m.group(3)
-            texts = tuple(v.strip() for v in vals.split(","))
-            if not texts or not all(_NUMBER.match(t) for t in texts):
-                raise InformSyntaxError(source, ln, f"{kind}{digits}: expected comma-separated numbers, got {vals!r}")
-            if not rectan and not all(re.match(r"^[+-]?\d+$", t) for t in texts):
-                raise InformSyntaxError(source, ln, f"{kind}{digits}: pulse values must be integers, got {vals!r}")
-            values = tuple(float(t) if ("." in t or "e" in t.lower()) else int(t) for t in texts)
+            if not rectan and _INTEGER_LIST.fullmatch(vals):
+                # the common case in one match: what the general path below gives it, value for value
+                texts = tuple(vals.split(","))
+                values: tuple = tuple(map(int, texts))
+            else:
+                texts = tuple(v.strip() for v in vals.split(","))
+                if not texts or not all(_NUMBER.match(t) for t in texts):
+                    raise InformSyntaxError(source, ln,
+                                            f"{kind}{digits}: expected comma-separated numbers, got {vals!r}")
+                if not rectan and not all(_INTEGER.match(t) for t in texts):
+                    raise InformSyntaxError(source, ln, f"{kind}{digits}: pulse values must be integers, got {vals!r}")
+                values = tuple(float(t) if ("." in t or "e" in t.lower()) else int(t) for t in texts)
             p = Position(kind=kind, index=int(digits), values=values, postype=postype, rectan=rectan,
                          file_line=ln, digits=len(digits), value_texts=texts, tool=tool, user=user, rconf=rconf)
             job.positions.append(p)

@@ -50,12 +50,14 @@ class LiveOptions:
 
 
 def recording_writer_options() -> Any:
-    """The recording's MCAP writer options: zstd in the logging thread. With the SDK's default compression
-    threads the log call that closes a chunk waits for them with the GIL held (38 ms stalls of the whole
-    supervisor, against 10 ms) and the same file takes 43 % more CPU (bench/recording_bench.py)."""
+    """The recording's MCAP writer options: zstd level 1 in the logging thread. With the SDK's default
+    compression threads the log call that closes a chunk waits for them with the GIL held (38 ms stalls of the
+    whole supervisor, against 10 ms) and the same file takes 43 % more CPU; zstd's default level 3 searches
+    for matches the IR frames' sensor noise hardly has: ~3x the CPU of level 1 for a file 7 % smaller
+    (bench/recording_bench.py)."""
     from foxglove.mcap import MCAPWriteOptions
 
-    return MCAPWriteOptions(compression_threads=0)
+    return MCAPWriteOptions(compression_threads=0, compression_level=1)
 
 
 def recording_path(out: Path) -> Path:
