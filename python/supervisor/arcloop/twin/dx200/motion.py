@@ -57,13 +57,6 @@ class Step:
                             self.speed, self.rq0, self.rq1, self.sq0, self.sq1)
 
 
-def machine_of(job: Job, kind: str) -> str:
-    """The machine a position of ``kind`` (C robot, EC station) of ``job`` belongs to."""
-    if kind == "EC":
-        return "D500B"
-    return "MA1440" if moves_robot2(job) else "MA2010"
-
-
 def moves_robot2(job: Job) -> bool:
     """Whether the job's robot is the MA1440 (control group RB2 without RB1)."""
     words = {g for grp in job.groups for g in grp}
@@ -78,12 +71,24 @@ class MotionPlanner:
         self.limits = limits
         self.segment_length = segment_length
         self.tcp_path = tcp_path
+        # per job: (the job, whether it moves the MA1440, whether it has a group of several machines): its
+        # header read once, not again for every motion instruction (the job is kept: its id stays its own)
+        self._groups: dict[int, tuple[Job, bool, bool]] = {}
+
+    def _job_groups(self, job: Job) -> tuple[bool, bool]:
+        """(moves_robot2(job), any control group with several machines) of ``job``."""
+        hit = self._groups.get(id(job))
+        if hit is None or hit[0] is not job:
+            if len(self._groups) > 64:
+                self._groups.clear()
+            hit = self._groups[id(job)] = (job, moves_robot2(job), any(len(g) > 1 for g in job.groups))
+        return hit[1], hit[2]
 
     def _target(self, job: Job, name: str) -> tuple[str, np.ndarray]:
         """("robot" | "robot2" | "station", joints in rad) of a position of ``job``."""
         p = job.position(name)
         assert p is not None  # validated
-        machine = machine_of(job, p.kind)
+        machine = "D500B" if p.kind == "EC" else "MA1440" if self._job_groups(job)[0] else "MA2010"
         which = {"D500B": "station", "MA1440": "robot2"}.get(machine, "robot")
         return which, dx.pulses_to_rad(np.asarray(p.values, float), machine)
 
@@ -100,7 +105,8 @@ class MotionPlanner:
         m = inst.motion
         rq0, sq0 = rq0.copy(), sq0.copy()
         rq1, sq1 = rq0.copy(), sq0.copy()
-        if moves_robot2(job):
+        robot2, grouped = self._job_groups(job)
+        if robot2:
             return self._robot2_motion(job, inst, step_no, rq0, sq0, r2q0)
         for t in m.targets:
             which, q = self._target(job, t)
@@ -119,16 +125,25 @@ class MotionPlanner:
             st_vj = m.plus.speed if m.plus.speed_tag == "VJ" else None
         length = 0.0
         coordinated = False
+        path = None
         if m.op == "MOVJ":
             vj = m.speed
-            t_robot = self._joint_time(rq1 - rq0, vj, machine_of(job, "C"))
+            t_robot = self._joint_time(rq1 - rq0, vj, "MA2010")
             st_speed = st_vj if m.plus is not None else vj   # coordinated "MOVJ C EC VJ=": one speed
             t_station = self._joint_time(sq1 - sq0, st_speed, "D500B")
             duration, speed = max(t_robot, t_station), vj
         else:  # MOVL / SMOVL
             v = m.speed or 0.0
-            coordinated = any(len(g) > 1 for g in job.groups) and any(t.startswith("EC") for t in m.targets)
-            length = float(self.segment_length(rq0, rq1, sq0, sq1, coordinated=coordinated))
+            coordinated = grouped and any(t.startswith("EC") for t in m.targets)
+            if self.tcp_path is not None and self.segment_length == self.tcp_path.kinematics.segment_length:
+                # the path's end poses give the length too (segment_length's own formula): two poses, not four
+                try:
+                    path = self.tcp_path.prepare(rq0, rq1, sq0, sq1, coordinated)
+                    length = float(np.linalg.norm(path.X1[:3, 3] - path.X0[:3, 3]))
+                except Exception:  # kinematics refused the poses: measured below, joint interpolation
+                    path = None
+            if path is None:
+                length = float(self.segment_length(rq0, rq1, sq0, sq1, coordinated=coordinated))
             t_robot = length / v if v > 0 else 0.0
             t_station = 0.0
             if m.plus is not None and m.op == "MOVL" and st_vj is not None:
@@ -137,7 +152,7 @@ class MotionPlanner:
         step = Step(job.name, inst.index, step_no, m.op, duration, length, speed, rq0, rq1, sq0, sq1)
         if m.op != "MOVJ" and self.tcp_path is not None and length > 1e-6:
             try:
-                step.path = self.tcp_path.prepare(rq0, rq1, sq0, sq1, coordinated)
+                step.path = path if path is not None else self.tcp_path.prepare(rq0, rq1, sq0, sq1, coordinated)
             except Exception:  # kinematics refused the poses: joint interpolation for this step
                 log.exception("TCP path of line %d failed; joint interpolation", inst.index)
         return step
