@@ -247,10 +247,12 @@ TEST(HsesStatePoller, ReachesTheConfiguredRate) {
   std::printf("HSES poll rate %.1f Hz (target 200), last-second rate %.1f Hz, round trip mean %.3f ms max %.3f ms\n",
               rate, status["rate_hz"].get<double>(), status["round_trip_ms"]["mean"].get<double>(),
               status["round_trip_ms"]["max"].get<double>());
-  // The brief's floor is 100 Hz; a shared 2-core machine may drop a few polls, never exceed the rate.
-  EXPECT_GT(rate, 150.0);
+  // The pacing: never above the configured rate. Below it, only the brief's floor (100 Hz) is asserted: a
+  // loaded 2-core machine delays polls (150 Hz failed under ctest -j2), and the achieved rate is a figure
+  // for bench/hses_poll_bench.py, not for a unit test.
+  EXPECT_GT(rate, 100.0);
   EXPECT_LT(rate, 205.0);
-  EXPECT_GT(status["rate_hz"].get<double>(), 150.0);
+  EXPECT_GT(status["rate_hz"].get<double>(), 100.0);
   EXPECT_EQ(status["polls"].get<long>(), status["answers"].get<long>() + status["timeouts"].get<long>());
   const nlohmann::json stats = server.Send({{"stats", true}});
   // One status, one job read and three position reads per poll.
