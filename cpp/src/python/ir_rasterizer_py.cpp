@@ -64,6 +64,40 @@ const double* Uniforms(const py::array_t<double, py::array::c_style | py::array:
 
 using Blobs = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
+// A fresh camera-frame message of the rasterizer's size with its header written; *pixels: where the
+// uint16 pixels go (after the 40-byte header: 2-byte aligned in a bytes object's buffer). A fresh bytes
+// object is mutable until it is shared (the CPython idiom for building bytes).
+py::bytes NewFrameMessage(const arcloop::IrRasterizer& r, int flags, std::int64_t timestamp_ns,
+                          std::uint64_t frame_index, std::int32_t job_line, std::int32_t layer,
+                          std::uint16_t** pixels) {
+  const std::size_t n = static_cast<std::size_t>(r.width()) * static_cast<std::size_t>(r.height());
+  const std::size_t size = arcloop::kFrameHeaderSize + 2 * n;
+  py::bytes out = py::reinterpret_steal<py::bytes>(PyBytes_FromStringAndSize(nullptr, static_cast<py::ssize_t>(size)));
+  if (!out) throw py::error_already_set();
+  char* p = PyBytes_AS_STRING(out.ptr());
+  arcloop::FrameHeader h;
+  h.width = static_cast<std::uint16_t>(r.width());
+  h.height = static_cast<std::uint16_t>(r.height());
+  h.dtype = arcloop::kFrameDtypeUint16;
+  h.flags = static_cast<std::uint8_t>(flags & 0xFF);
+  h.timestamp_ns = timestamp_ns;
+  h.frame_index = frame_index;
+  h.job_line = job_line;
+  h.layer = layer;
+  arcloop::WriteFrameHeader(h, p);
+  *pixels = reinterpret_cast<std::uint16_t*>(p + arcloop::kFrameHeaderSize);
+  return out;
+}
+
+arcloop::IrSceneInput SceneInput(double u, double v, double mirror_u, double mirror_v, double hotness, bool arc_on) {
+  arcloop::IrSceneInput in;
+  in.arc_uv = Eigen::Vector2d(u, v);
+  in.mirror_uv = Eigen::Vector2d(mirror_u, mirror_v);
+  in.hotness = hotness;
+  in.arc_on = arc_on;
+  return in;
+}
+
 }  // namespace
 
 ARCLOOP_PYBIND(ir_rasterizer) {
@@ -121,26 +155,10 @@ ARCLOOP_PYBIND(ir_rasterizer) {
             std::vector<IrBlob> heap;
             std::size_t n = 0;
             const IrBlob* table = BlobTable(blobs, stack, &heap, &n);
+            std::uint16_t* px = nullptr;
+            py::bytes out = NewFrameMessage(r, flags, timestamp_ns, frame_index, job_line, layer, &px);
             const std::size_t pixels = static_cast<std::size_t>(r.width()) * static_cast<std::size_t>(r.height());
-            const std::size_t size = arcloop::kFrameHeaderSize + 2 * pixels;
-            // A fresh bytes object is mutable until it is shared (the CPython idiom for building bytes).
-            py::bytes out =
-                py::reinterpret_steal<py::bytes>(PyBytes_FromStringAndSize(nullptr, static_cast<py::ssize_t>(size)));
-            if (!out) throw py::error_already_set();
-            char* p = PyBytes_AS_STRING(out.ptr());
-            arcloop::FrameHeader h;
-            h.width = static_cast<std::uint16_t>(r.width());
-            h.height = static_cast<std::uint16_t>(r.height());
-            h.dtype = arcloop::kFrameDtypeUint16;
-            h.flags = static_cast<std::uint8_t>(flags & 0xFF);
-            h.timestamp_ns = timestamp_ns;
-            h.frame_index = frame_index;
-            h.job_line = job_line;
-            h.layer = layer;
-            arcloop::WriteFrameHeader(h, p);
-            // the pixels follow the 40-byte header: 2-byte aligned in a bytes object's buffer
-            if (r.RenderOn(background, table, n, reinterpret_cast<std::uint16_t*>(p + arcloop::kFrameHeaderSize),
-                           pixels) != arcloop::IrRasterStatus::kOk)
+            if (r.RenderOn(background, table, n, px, pixels) != arcloop::IrRasterStatus::kOk)
               throw arcloop::InvalidArgument("background " + std::to_string(background) + ": " +
                                              std::to_string(r.background_count()) + " held (set_backgrounds)");
             return out;
@@ -169,38 +187,21 @@ ARCLOOP_PYBIND(ir_rasterizer) {
               heap.resize(capacity);
               blobs = heap.data();
             }
-            arcloop::IrSceneInput in;
-            in.arc_uv = Eigen::Vector2d(u, v);
-            in.mirror_uv = Eigen::Vector2d(mirror_u, mirror_v);
-            in.hotness = hotness;
-            in.arc_on = arc_on;
+            const arcloop::IrSceneInput in = SceneInput(u, v, mirror_u, mirror_v, hotness, arc_on);
             const arcloop::IrSceneDecision d = arcloop::DecideIrScene(scene, in, uni, r.background_count(), trail_table,
                                                                       n_trail, blobs, capacity);
             if (r.background_count() == 0)
               throw arcloop::InvalidArgument("render_scene: no backgrounds held (set_backgrounds)");
+            const int flags = (arc_on ? arc_on_flag : 0) | (d.visible ? visible_flag : 0);
+            std::uint16_t* px = nullptr;
+            py::bytes out = NewFrameMessage(r, flags, timestamp_ns, frame_index, job_line, layer, &px);
             const std::size_t pixels = static_cast<std::size_t>(r.width()) * static_cast<std::size_t>(r.height());
-            const std::size_t size = arcloop::kFrameHeaderSize + 2 * pixels;
-            py::bytes out =
-                py::reinterpret_steal<py::bytes>(PyBytes_FromStringAndSize(nullptr, static_cast<py::ssize_t>(size)));
-            if (!out) throw py::error_already_set();
-            char* p = PyBytes_AS_STRING(out.ptr());
-            arcloop::FrameHeader h;
-            h.width = static_cast<std::uint16_t>(r.width());
-            h.height = static_cast<std::uint16_t>(r.height());
-            h.dtype = arcloop::kFrameDtypeUint16;
-            h.flags = static_cast<std::uint8_t>(((arc_on ? arc_on_flag : 0) | (d.visible ? visible_flag : 0)) & 0xFF);
-            h.timestamp_ns = timestamp_ns;
-            h.frame_index = frame_index;
-            h.job_line = job_line;
-            h.layer = layer;
-            arcloop::WriteFrameHeader(h, p);
             {
               // the bytes object is ours alone until returned: the twin's other threads run meanwhile
               py::gil_scoped_release release;
-              r.RenderOn(d.background, blobs, d.n_blobs,
-                         reinterpret_cast<std::uint16_t*>(p + arcloop::kFrameHeaderSize), pixels);
+              r.RenderOn(d.background, blobs, d.n_blobs, px, pixels);
             }
-            return py::make_tuple(std::move(out), d.visible, d.delivered, static_cast<int>(h.flags));
+            return py::make_tuple(std::move(out), d.visible, d.delivered, flags & 0xFF);
           },
           py::arg("scene"), py::arg("uniforms"), py::arg("u"), py::arg("v"), py::arg("mirror_u"), py::arg("mirror_v"),
           py::arg("hotness"), py::arg("arc_on"), py::arg("trail"), py::arg("timestamp_ns"), py::arg("frame_index"),
@@ -241,11 +242,7 @@ ARCLOOP_PYBIND(ir_rasterizer) {
             std::size_t n_trail = 0;
             const arcloop::IrBlob* trail_table = BlobTable(trail, trail_stack, &trail_heap, &n_trail);
             std::vector<arcloop::IrBlob> blobs(n_trail + arcloop::kIrSceneMaxOwnBlobs);
-            arcloop::IrSceneInput in;
-            in.arc_uv = Eigen::Vector2d(u, v);
-            in.mirror_uv = Eigen::Vector2d(mirror_u, mirror_v);
-            in.hotness = hotness;
-            in.arc_on = arc_on;
+            const arcloop::IrSceneInput in = SceneInput(u, v, mirror_u, mirror_v, hotness, arc_on);
             const arcloop::IrSceneDecision d =
                 arcloop::DecideIrScene(c, in, uni, n_backgrounds, trail_table, n_trail, blobs.data(), blobs.size());
             py::array_t<double> table({static_cast<py::ssize_t>(d.n_blobs), static_cast<py::ssize_t>(8)});

@@ -186,8 +186,10 @@ class StateClock:
             return self.dt, self.time_scale
         with self._lock:
             left = self.interpreter.dwell_remaining()
+            if left is None or left < 2 * self.dt:   # no dwell under way (most steps): nothing more to read
+                return self.dt, self.time_scale
             seen = self.s.run_seen or time.monotonic() - self.s.started_wall_s >= DWELL_UNSEEN_WALL_S
-        if left is None or left < 2 * self.dt or not seen:
+        if not seen:
             return self.dt, self.time_scale
         ticks = min(self._dwell_ticks, int(left / TICK_S))
         return TICK_S * ticks, self.dwell_time_scale
