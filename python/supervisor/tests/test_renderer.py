@@ -108,6 +108,25 @@ def test_the_core_decides_the_reference_frames_to_the_last_bit():
         scene.decide(np.zeros(3), 1.0, 1.0, 0.0, 0.0, 1.0, True, 32, np.zeros((0, 8)))
 
 
+def test_the_core_follows_the_config_changed_after_the_renderer_was_made():
+    """A field of the renderer's config set later (a test or a fault turning an effect on or off) reaches the
+    core's copy of the scene parameters: every frame dropped, then none, the reflection drawn once it is on."""
+    cfg = RendererConfig()
+    r = Renderer(cfg, seed=2, backend="core")
+    sc = Scene(t_ns=1, arc_on=True, p_C_arc=np.array([0.0, 0.0, 500.0]), p_C_mirror=np.array([0.0, 8.0, 500.0]))
+    assert sum(r.render(sc).delivered for _ in range(50)) > 40
+    cfg.dropout_probability = 1.0
+    assert not any(r.render(sc).delivered for _ in range(50))
+    r.config = RendererConfig(dropout_probability=0.0, arc_invisible_probability=0.0, spatter_per_frame=0.0)
+    frames_off = [r.render(sc) for _ in range(5)]
+    assert all(f.delivered for f in frames_off)
+    r.config.reflection_fraction = 0.5
+    frames_on = [r.render(sc) for _ in range(5)]
+    mirror_v = int(round(A320_CY + A320_FY * 8.0 / 500.0))
+    u0 = int(round(A320_CX))
+    assert all(f.pixels[mirror_v, u0] > g.pixels[mirror_v, u0] + 3000 for f, g in zip(frames_on, frames_off))
+
+
 def test_the_frame_draws_have_their_distributions():
     """The per-frame uniforms' roles give the draws their distributions: the spatter count is Poisson (by
     inversion: scipy's quantile function at the same uniform), the flicker normal (Box-Muller: mean and spread

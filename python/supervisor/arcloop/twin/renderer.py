@@ -99,6 +99,12 @@ class RendererConfig:
     saturation_probability: float = 0.0   # an arc-on frame whose core saturates the sensor (a bright flash)
     saturation_gain: float = 3.0          # such a core's peak / the sensor's range (clipped: a wide plateau)
 
+    def __setattr__(self, name: str, value) -> None:
+        # a version per change: the core's copy of the scene parameters (Renderer._core_scene) follows a
+        # field set after the renderer was made (a test or a fault turning an effect on or off)
+        object.__setattr__(self, name, value)
+        object.__setattr__(self, "_version", getattr(self, "_version", 0) + 1)
+
 
 def pinhole_projector(fx: float = A320_FX, fy: float = A320_FY, cx: float = A320_CX,
                       cy: float = A320_CY) -> Projector:
@@ -231,7 +237,8 @@ class Renderer:
 
                 self._raster = core.IrRasterizer(c.width, c.height)
                 self._header_size = int(core.FRAME_HEADER_SIZE)
-                self._scene_params = core.IrScene(**{k: float(getattr(c, k)) for k in _SCENE_FIELDS})
+                self._core_scene_of: tuple[int, int] | None = None
+                self._core_scene = core.IrScene   # made from the config by _scene_params
                 if int(core.IR_SCENE_UNIFORMS) != IR_SCENE_UNIFORMS:
                     raise AttributeError(f"core.IR_SCENE_UNIFORMS {core.IR_SCENE_UNIFORMS} != {IR_SCENE_UNIFORMS}")
             except (ImportError, AttributeError) as e:   # a core built before the rasterizer
@@ -287,7 +294,7 @@ class Renderer:
             # decided and drawn straight into the frame message: the pixels outside the blobs' box are the
             # held background's, copied; no uint16 array and no second copy into the message
             encoded, visible, delivered, flags = self._raster.render_scene(
-                self._scene_params, uni, u, v, mu, mv, float(scene.hotness), bool(scene.arc_on),
+                self._scene_params(), uni, u, v, mu, mv, float(scene.hotness), bool(scene.arc_on),
                 _NO_BLOBS if not trail else np.asarray(trail, dtype=float), int(scene.t_ns), idx, int(scene.job_line),
                 int(scene.layer), FLAG_ARC_ON, FLAG_ARC_VISIBLE)
             pixels = np.frombuffer(encoded, np.uint16, offset=self._header_size).reshape(c.height, c.width)
@@ -300,6 +307,15 @@ class Renderer:
         arc_uv = np.array([u, v]) if visible else None
         return RenderedFrame(pixels, int(scene.t_ns), idx, flags, scene.job_line, scene.layer, arc_uv, bool(delivered),
                              encoded)
+
+    def _scene_params(self):
+        """The core's scene parameters (core.IrScene) of this renderer's config as it is now."""
+        c = self.config
+        key = (id(c), c._version)
+        if key != self._core_scene_of:
+            self._scene = self._core_scene(**{k: float(getattr(c, k)) for k in _SCENE_FIELDS})
+            self._core_scene_of = key
+        return self._scene
 
     def _trail_blobs(self, scene: Scene) -> list[tuple[float, ...]]:
         """The bead trail cooling behind the arc: one blob per trail point on the sensor."""
