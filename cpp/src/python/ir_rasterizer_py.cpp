@@ -55,14 +55,15 @@ const std::vector<std::pair<const char*, double arcloop::IrSceneConfig::*>>& Sce
   return fields;
 }
 
-const double* Uniforms(const py::array_t<double, py::array::c_style | py::array::forcecast>& uniforms) {
+// an (N, 8) blob table or a (kIrSceneUniforms,) uniform vector, float64 and C-contiguous (converted if not)
+using Blobs = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+const double* Uniforms(const Blobs& uniforms) {
   if (uniforms.ndim() != 1 || static_cast<std::size_t>(uniforms.shape(0)) != arcloop::kIrSceneUniforms)
     throw arcloop::InvalidArgument("uniforms: expected " + std::to_string(arcloop::kIrSceneUniforms) +
                                    " values in [0, 1) (core.IR_SCENE_UNIFORMS)");
   return uniforms.data();
 }
-
-using Blobs = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 // A fresh camera-frame message of the rasterizer's size with its header written; *pixels: where the
 // uint16 pixels go (after the 40-byte header: 2-byte aligned in a bytes object's buffer). A fresh bytes
@@ -170,8 +171,8 @@ ARCLOOP_PYBIND(ir_rasterizer) {
           "ValueError on a background not held or a bad blob table.")
       .def(
           "render_scene",
-          [](IrRasterizer& r, const arcloop::IrSceneConfig& scene, py::array_t<double, py::array::c_style | py::array::forcecast> uniforms,
-             double u, double v, double mirror_u, double mirror_v, double hotness, bool arc_on, const Blobs& trail,
+          [](IrRasterizer& r, const arcloop::IrSceneConfig& scene, const Blobs& uniforms, double u, double v,
+             double mirror_u, double mirror_v, double hotness, bool arc_on, const Blobs& trail,
              std::int64_t timestamp_ns, std::uint64_t frame_index, std::int32_t job_line, std::int32_t layer,
              int arc_on_flag, int visible_flag) {
             const double* uni = Uniforms(uniforms);
@@ -233,8 +234,8 @@ ARCLOOP_PYBIND(ir_rasterizer) {
            "IrScene(**parameters): RendererConfig's scene fields by name (unknown names: ValueError).")
       .def(
           "decide",
-          [](const arcloop::IrSceneConfig& c, py::array_t<double, py::array::c_style | py::array::forcecast> uniforms,
-             double u, double v, double mirror_u, double mirror_v, double hotness, bool arc_on, std::size_t n_backgrounds,
+          [](const arcloop::IrSceneConfig& c, const Blobs& uniforms, double u, double v, double mirror_u,
+             double mirror_v, double hotness, bool arc_on, std::size_t n_backgrounds,
              const Blobs& trail) {
             const double* uni = Uniforms(uniforms);
             arcloop::IrBlob trail_stack[kStackBlobs];
