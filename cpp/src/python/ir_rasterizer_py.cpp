@@ -55,10 +55,10 @@ const std::vector<std::pair<const char*, double arcloop::IrSceneConfig::*>>& Sce
   return fields;
 }
 
-// an (N, 8) blob table or a (kIrSceneUniforms,) uniform vector, float64 and C-contiguous (converted if not)
-using Blobs = py::array_t<double, py::array::c_style | py::array::forcecast>;
+// float64, C-contiguous (converted if not): an (N, 8) blob table, a (kIrSceneUniforms,) uniform vector
+using DoubleArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
-const double* Uniforms(const Blobs& uniforms) {
+const double* Uniforms(const DoubleArray& uniforms) {
   if (uniforms.ndim() != 1 || static_cast<std::size_t>(uniforms.shape(0)) != arcloop::kIrSceneUniforms)
     throw arcloop::InvalidArgument("uniforms: expected " + std::to_string(arcloop::kIrSceneUniforms) +
                                    " values in [0, 1) (core.IR_SCENE_UNIFORMS)");
@@ -171,11 +171,12 @@ ARCLOOP_PYBIND(ir_rasterizer) {
           "ValueError on a background not held or a bad blob table.")
       .def(
           "render_scene",
-          [](IrRasterizer& r, const arcloop::IrSceneConfig& scene, const Blobs& uniforms, double u, double v,
-             double mirror_u, double mirror_v, double hotness, bool arc_on, const Blobs& trail,
-             std::int64_t timestamp_ns, std::uint64_t frame_index, std::int32_t job_line, std::int32_t layer,
-             int arc_on_flag, int visible_flag) {
+          [](IrRasterizer& r, const arcloop::IrSceneConfig& scene, const DoubleArray& uniforms, double u, double v,
+             double mirror_u, double mirror_v, double hotness, bool arc_on, const DoubleArray& trail,
+             std::int64_t timestamp_ns, std::uint64_t frame_index, std::int32_t job_line, std::int32_t layer) {
             const double* uni = Uniforms(uniforms);
+            if (r.background_count() == 0)
+              throw arcloop::InvalidArgument("render_scene: no backgrounds held (set_backgrounds)");
             arcloop::IrBlob trail_stack[kStackBlobs];
             std::vector<IrBlob> trail_heap;
             std::size_t n_trail = 0;
@@ -191,9 +192,7 @@ ARCLOOP_PYBIND(ir_rasterizer) {
             const arcloop::IrSceneInput in = SceneInput(u, v, mirror_u, mirror_v, hotness, arc_on);
             const arcloop::IrSceneDecision d = arcloop::DecideIrScene(scene, in, uni, r.background_count(), trail_table,
                                                                       n_trail, blobs, capacity);
-            if (r.background_count() == 0)
-              throw arcloop::InvalidArgument("render_scene: no backgrounds held (set_backgrounds)");
-            const int flags = (arc_on ? arc_on_flag : 0) | (d.visible ? visible_flag : 0);
+            const int flags = (arc_on ? arcloop::kFrameFlagArcOn : 0) | (d.visible ? arcloop::kFrameFlagArcVisible : 0);
             std::uint16_t* px = nullptr;
             py::bytes out = NewFrameMessage(r, flags, timestamp_ns, frame_index, job_line, layer, &px);
             const std::size_t pixels = static_cast<std::size_t>(r.width()) * static_cast<std::size_t>(r.height());
@@ -202,15 +201,15 @@ ARCLOOP_PYBIND(ir_rasterizer) {
               py::gil_scoped_release release;
               r.RenderOn(d.background, blobs, d.n_blobs, px, pixels);
             }
-            return py::make_tuple(std::move(out), d.visible, d.delivered, flags & 0xFF);
+            return py::make_tuple(std::move(out), d.visible, d.delivered, flags);
           },
           py::arg("scene"), py::arg("uniforms"), py::arg("u"), py::arg("v"), py::arg("mirror_u"), py::arg("mirror_v"),
           py::arg("hotness"), py::arg("arc_on"), py::arg("trail"), py::arg("timestamp_ns"), py::arg("frame_index"),
-          py::arg("job_line"), py::arg("layer"), py::arg("arc_on_flag"), py::arg("visible_flag"),
+          py::arg("job_line"), py::arg("layer"),
           "One whole frame: the scene's decisions (IrScene.decide) from the frame's uniforms and the arc's (u, v) "
-          "and its mirror's (px; NaN: none), drawn into the camera-frame message (as render_message), the flags "
-          "(arc_on_flag if arc_on, visible_flag if the arc is drawn). Returns (message bytes, visible, delivered, "
-          "flags). ValueError on bad uniforms or trail table, or no backgrounds held.");
+          "and its mirror's (px; NaN: none), drawn into the camera-frame message (as render_message), its flags "
+          "FRAME_FLAG_ARC_ON if arc_on and FRAME_FLAG_ARC_VISIBLE if the arc is drawn. Returns (message bytes, "
+          "visible, delivered, flags). ValueError on bad uniforms or trail table, or no backgrounds held.");
 
 
   py::class_<arcloop::IrSceneConfig>(m, "IrScene",
@@ -234,9 +233,9 @@ ARCLOOP_PYBIND(ir_rasterizer) {
            "IrScene(**parameters): RendererConfig's scene fields by name (unknown names: ValueError).")
       .def(
           "decide",
-          [](const arcloop::IrSceneConfig& c, const Blobs& uniforms, double u, double v, double mirror_u,
+          [](const arcloop::IrSceneConfig& c, const DoubleArray& uniforms, double u, double v, double mirror_u,
              double mirror_v, double hotness, bool arc_on, std::size_t n_backgrounds,
-             const Blobs& trail) {
+             const DoubleArray& trail) {
             const double* uni = Uniforms(uniforms);
             arcloop::IrBlob trail_stack[kStackBlobs];
             std::vector<arcloop::IrBlob> trail_heap;
@@ -259,6 +258,9 @@ ARCLOOP_PYBIND(ir_rasterizer) {
           py::arg("arc_on"), py::arg("n_backgrounds"), py::arg("trail"),
           "(background index, visible, delivered, (N, 8) blob table) of one frame: the core's decisions, for "
           "checking them against the renderer's reference.");
+  py::tuple names(SceneFields().size());
+  for (std::size_t k = 0; k < SceneFields().size(); ++k) names[k] = py::str(SceneFields()[k].first);
+  m.attr("IR_SCENE_FIELDS") = names;   // IrScene's parameters: RendererConfig's fields of the same names
   m.attr("IR_SCENE_UNIFORMS") = arcloop::kIrSceneUniforms;
   m.attr("IR_SCENE_MAX_SPATTER") = arcloop::kIrSceneMaxSpatter;
 }

@@ -87,6 +87,22 @@ TEST(IrScene, InvisibleDroppedSaturatedAndOffTheSensor) {
   EXPECT_EQ(d.n_blobs, 0u);
 }
 
+TEST(IrScene, AFrameHasAtMostItsOwnBlobCount) {
+  // every effect at once, the spatter at its cap: glow, reflection, core and kIrSceneMaxSpatter droplets
+  IrSceneConfig c;
+  c.reflection_fraction = 0.5;
+  c.spatter_per_frame = 4.0;
+  auto uni = Uniforms(0.5);
+  uni[6] = 1.0 - 1e-12;
+  IrSceneInput in;
+  in.arc_uv = {100.0, 100.0};
+  in.mirror_uv = {100.0, 110.0};
+  in.arc_on = true;
+  std::array<IrBlob, kIrSceneMaxOwnBlobs + 1> out;
+  const IrSceneDecision d = DecideIrScene(c, in, uni.data(), 1, nullptr, 0, out.data(), out.size());
+  EXPECT_EQ(d.n_blobs, kIrSceneMaxOwnBlobs);
+}
+
 TEST(IrScene, TrailFollowsTheGlowAndCapacityBounds) {
   IrSceneConfig c;
   const auto uni = Uniforms(0.5);

@@ -78,12 +78,19 @@ def test_the_core_decides_the_reference_frames_to_the_last_bit():
     bit for bit, with every effect on (reflection, saturated flashes, heavy spatter), the arc and its mirror
     off the sensor, and a trail."""
     from arcloop import core
-    from arcloop.twin.renderer import _SCENE_FIELDS, IR_SCENE_UNIFORMS
+    import dataclasses
+
+    from arcloop.twin.renderer import IR_SCENE_UNIFORMS
 
     cfg = RendererConfig(spatter_per_frame=4.0, reflection_fraction=0.3, saturation_probability=0.2,
                          arc_invisible_probability=0.1, dropout_probability=0.1, peak_jitter=0.2)
     ref = Renderer(cfg, seed=1, backend="python")
-    scene = core.IrScene(**{k: float(getattr(cfg, k)) for k in _SCENE_FIELDS})
+    # the core's parameters are the config's, all but the sensor's size and noise and the trail's glow (drawn
+    # by Python: Renderer._trail_blobs)
+    drawn_in_python = {"width", "height", "fps", "background_counts", "background_noise_counts", "glow_counts",
+                       "glow_decay_mm", "glow_sigma_px"}
+    assert set(core.IR_SCENE_FIELDS) == {f.name for f in dataclasses.fields(RendererConfig)} - drawn_in_python
+    scene = core.IrScene(**{k: float(getattr(cfg, k)) for k in core.IR_SCENE_FIELDS})
     rng = np.random.default_rng(5)
     trail = [(150.0, 120.0, 900.0, 2.0, 2.0, 0.0, 1.0, 3.0), (152.0, 121.0, 700.0, 2.0, 2.0, 0.0, 1.0, 3.0)]
     seen = set()

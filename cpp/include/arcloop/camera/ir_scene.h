@@ -24,7 +24,7 @@ namespace arcloop {
 
 inline constexpr std::size_t kIrSceneMaxSpatter = 16;    ///< droplets per frame at most (P(more) < 1e-5 at 4)
 inline constexpr std::size_t kIrSceneUniforms = 8 + 4 * kIrSceneMaxSpatter;
-inline constexpr std::size_t kIrSceneMaxOwnBlobs = 4 + kIrSceneMaxSpatter;  ///< glow, reflection, core, spatter
+inline constexpr std::size_t kIrSceneMaxOwnBlobs = 3 + kIrSceneMaxSpatter;  ///< glow, reflection, core, spatter
 
 /// The renderer's scene parameters (RendererConfig's, same names and units).
 struct IrSceneConfig {

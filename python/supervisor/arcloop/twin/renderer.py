@@ -54,10 +54,6 @@ A320_FX, A320_FY, A320_CX, A320_CY = 724.708, 722.781, 177.986, 137.794
 IR_SCENE_MAX_SPATTER = 16
 IR_SCENE_UNIFORMS = 8 + 4 * IR_SCENE_MAX_SPATTER
 _NO_BLOBS = np.zeros((0, 8))
-_SCENE_FIELDS = ("core_peak_counts", "core_sigma_u_px", "core_sigma_v_px", "halo_counts", "halo_radius_px",
-                 "peak_jitter", "part_glow_counts", "spatter_per_frame", "spatter_radius_px", "dropout_probability",
-                 "arc_invisible_probability", "saturation_counts", "reflection_fraction", "saturation_probability",
-                 "saturation_gain")
 
 
 def poisson_by_inversion(mean: float, u: float, cap: int) -> int:
@@ -237,8 +233,8 @@ class Renderer:
 
                 self._raster = core.IrRasterizer(c.width, c.height)
                 self._header_size = int(core.FRAME_HEADER_SIZE)
-                self._core_scene_of: tuple[int, int] | None = None
-                self._core_scene = core.IrScene   # made from the config by _scene_params
+                self._scene_of: tuple[int, int] | None = None   # (config, its version) _scene was made from
+                self._scene = None
                 if int(core.IR_SCENE_UNIFORMS) != IR_SCENE_UNIFORMS:
                     raise AttributeError(f"core.IR_SCENE_UNIFORMS {core.IR_SCENE_UNIFORMS} != {IR_SCENE_UNIFORMS}")
             except (ImportError, AttributeError) as e:   # a core built before the rasterizer
@@ -296,7 +292,7 @@ class Renderer:
             encoded, visible, delivered, flags = self._raster.render_scene(
                 self._scene_params(), uni, u, v, mu, mv, float(scene.hotness), bool(scene.arc_on),
                 _NO_BLOBS if not trail else np.asarray(trail, dtype=float), int(scene.t_ns), idx, int(scene.job_line),
-                int(scene.layer), FLAG_ARC_ON, FLAG_ARC_VISIBLE)
+                int(scene.layer))
             pixels = np.frombuffer(encoded, np.uint16, offset=self._header_size).reshape(c.height, c.width)
         else:
             k_background, visible, delivered, blobs = self.decide(uni, u, v, mu, mv, float(scene.hotness),
@@ -309,12 +305,15 @@ class Renderer:
                              encoded)
 
     def _scene_params(self):
-        """The core's scene parameters (core.IrScene) of this renderer's config as it is now."""
+        """The core's scene parameters (core.IrScene) of this renderer's config as it is now (made again only
+        when the config changed: RendererConfig counts its changes)."""
         c = self.config
         key = (id(c), c._version)
-        if key != self._core_scene_of:
-            self._scene = self._core_scene(**{k: float(getattr(c, k)) for k in _SCENE_FIELDS})
-            self._core_scene_of = key
+        if key != self._scene_of:
+            from arcloop import core
+
+            self._scene = core.IrScene(**{k: float(getattr(c, k)) for k in core.IR_SCENE_FIELDS})
+            self._scene_of = key
         return self._scene
 
     def _trail_blobs(self, scene: Scene) -> list[tuple[float, ...]]:
