@@ -369,7 +369,8 @@ def test_a_cells_own_urdf_file_gives_its_limits_to_the_uploads(tmp_path, layer_t
     cfg_file = tmp_path / "cell.yaml"
     cfg_file.write_text(yaml.safe_dump({"cell": "t", "urdf": str(cell_urdf)}))
     client = Dx200Client(ftp_port=1)           # never connects: the validation refuses before any FTP
-    with_cell_limits(client, load_cell_config(cfg_file))
+    given = with_cell_limits(client, load_cell_config(cfg_file))   # the build's writer gets the same limits
+    assert given is client.validation.limits and given["MA2010"].upper_rad[0] == 0.01
     with pytest.raises(JobRejected, match="joint-limit.*my_cell.urdf"):
         client.upload_jobs({"L1.JBI": layer_text})
 

@@ -226,7 +226,7 @@ def test_standoff_pauses_or_is_recorded(tmp_path, pause):
     controller = SimpleNamespace(prepare=lambda: None, upload=lambda files: None,
                                  stop=lambda: {"commands": [], "confirmed": True},
                                  run_job=lambda name, end, timeout_s, health=None, wake=None: JobVerdict(name, True))
-    daemon = SimpleNamespace(alive=lambda: True, begin_layer=lambda msg: None,
+    daemon = SimpleNamespace(alive=lambda: True, begin_layer=lambda msg: None, wait_heights=lambda i, timeout: True,
                              heights=lambda i, timeout: {"layer": i, "job": f"P_L{i:03d}",
                                                           "height_mm": (h_d[i] - 2.0).tolist(), "count": [5] * n})
     flagged = {1, 2}

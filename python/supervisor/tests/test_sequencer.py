@@ -54,6 +54,7 @@ class Controller:
         self.uploaded.append(sorted(files))
 
     def run_job(self, name, end_line, timeout_s, health=None, wake=None):
+        self.wakes = getattr(self, "wakes", []) + [(name, wake)]
         self.started.append(name)
         self.end_lines.append(end_line)
         self.log.append(f"run {name}")
@@ -92,6 +93,10 @@ class Daemon:
         self.requests.append(req)
         return self.answer or {"v": [8.0] * N, "converged": True, "status": "solved", "objective": 0.0,
                                "kkt_residual": 0.0, "iterations": 3}
+
+    def wait_heights(self, i, timeout_s):
+        self.waited = getattr(self, "waited", []) + [(i, timeout_s)]
+        return True
 
     def heights(self, i, timeout_s):
         h = self.heights_of(i)
@@ -373,3 +378,14 @@ def test_a_fixed_wait_job_goes_with_its_layers_upload_and_runs_as_uploaded(tmp_p
     assert Sequencer(store2, Plan(), ctl2, Daemon(), SETTINGS, lambda i, pl, v: Written(i),
                      before_weld=late).run() == "complete"
     assert ctl2.uploaded == [["P_L000.JBI"], ["P_L001.JBI"], ["P_W001.JBI"], ["P_L002.JBI"], ["P_W002.JBI"]]
+
+
+def test_the_weld_jobs_watch_is_woken_by_the_daemons_heights_and_no_other_job(tmp_path):
+    """The weld job's watch gets a wake that waits on the daemon's heights of that layer (the poll after the
+    job's end comes when they are in); the camera job's watch gets none (its end is polled for)."""
+    store, ctl, d = _store(tmp_path), Controller(), Daemon()
+    Sequencer(store, Plan(), ctl, d, SETTINGS, lambda i, pl, v: Written(i, camera=True)).run()
+    wakes = dict(ctl.wakes[:2])
+    assert list(wakes) == ["P_C000", "P_L000"] and wakes["P_C000"] is None
+    assert wakes["P_L000"](0.02) is True and d.waited == [(0, 0.02)]
+    assert ctl.wakes[3][0] == "P_L001" and ctl.wakes[3][1](0.5) and d.waited[-1] == (1, 0.5)

@@ -133,6 +133,9 @@ class InProcessCell:
         return {"v": np.asarray(res.v, float).tolist(), "status": res.status, "converged": res.converged,
                 "objective": res.objective, "kkt_residual": res.kkt_residual, "iterations": res.iterations}
 
+    def wait_heights(self, layer: int, timeout_s: float) -> bool:
+        return layer in self.measured_mm   # measured when the job ran: nothing to wait for
+
     def heights(self, layer: int, timeout_s: float) -> dict[str, Any] | None:
         h = self.measured_mm.get(layer)
         if h is None:

@@ -22,7 +22,6 @@ from arcloop.bus.keys import Keys
 from arcloop.config import schema
 from arcloop.config.process import ProcessConfig, load_process
 from arcloop.daemon.link import DaemonLink
-from arcloop.dx200.joint_limits import load_machine_limits
 from arcloop.live.session import LiveOptions, LiveSession, build_info, layer_view
 from arcloop.loop.cells import Cell, TwinOptions, open_cell
 from arcloop.inform.writer import WriterConfig
@@ -187,11 +186,10 @@ class Build:
                 if bool(p.plan.is_base[i]) and not self.opts.dry_run:
                     calibrate_height_offset(p.store, p.plan, i)
 
-            # the machine limits every written job is validated against: the cell's own URDF (its config's
-            # `urdf`), read once for the build (not again for each of a layer's jobs)
-            limits = load_machine_limits(repo_path(cell.config.urdf))
+            # the machine limits every written job is validated against: the cell's own URDF, read once when
+            # the cell was opened (the client's upload check uses the same)
             writer = PlanJobWriter(p.plan, p.process, dry_run=self.opts.dry_run,
-                                   config=WriterConfig(tool=cell.config.controller.tool, limits=limits))
+                                   config=WriterConfig(tool=cell.config.controller.tool, limits=cell.limits))
             rule = p.process.sequence.interpass
             interpass = (IrInterpass(rule, daemon.idle_intensity, writer.dwell_job, p.store)
                          if rule.rule == "ir" and not self.opts.dry_run else None)

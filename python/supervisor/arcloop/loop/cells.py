@@ -98,16 +98,18 @@ class TwinOptions:
         return out
 
 
-def with_cell_limits(client: Any, config: CellConfig) -> None:
-    """The client validates every job it uploads against the cell's own URDF (its config's ``urdf``), not
-    the repository's: a cell whose machines have narrower limits refuses the job before it is sent. Read
-    once here: a client without limits parses the URDFs again for each upload (half of a layer's upload on
-    the twin in a py-spy profile)."""
+def with_cell_limits(client: Any, config: CellConfig) -> dict[str, Any]:
+    """The machine limits of the cell's own URDF (its config's ``urdf``), which the client validates every job
+    it uploads against, not the repository's: a cell whose machines have narrower limits refuses the job before
+    it is sent. Read once here, for the client and (returned) the build's job writer: a client without limits
+    parses the URDFs again for each upload (half of a layer's upload on the twin in a py-spy profile)."""
     from arcloop.dx200.joint_limits import load_machine_limits
     from arcloop.inform import ValidationConfig
 
+    limits = load_machine_limits(repo_path(config.urdf))
     base = client.validation if client.validation is not None else ValidationConfig()
-    client.validation = dataclasses.replace(base, limits=load_machine_limits(repo_path(config.urdf)))
+    client.validation = dataclasses.replace(base, limits=limits)
+    return limits
 
 
 class ControllerLink:
@@ -233,6 +235,8 @@ class Cell(Protocol):
     session: Any
     controller: ControllerLink
     twin: TwinLink | None
+    #: the machine limits of the cell's URDF (arcloop.dx200.joint_limits): the client's and the writer's
+    limits: dict[str, Any]
 
     def close(self) -> None: ...
 
@@ -244,7 +248,7 @@ class RealCell:
         self.config = config
         self.session = session
         self.client = client
-        with_cell_limits(client, config)
+        self.limits = with_cell_limits(client, config)
         self.controller = ControllerLink(client, config.safety.poll_s)
         self.twin: TwinLink | None = None
 
@@ -283,6 +287,7 @@ class LoopbackTwin:
         self.config: CellConfig | None = None
         self.session: Any = None
         self.client: Any = None
+        self.limits: dict[str, Any] = {}   # the cell URDF's, once open() has the client
         self.controller: ControllerLink | None = None
         self.twin: TwinLink | None = None
         self.daemon_proc: DaemonProcess | None = None
@@ -422,7 +427,7 @@ class LoopbackTwin:
                                       ftp_port=ready["ftp_port"], ftp_user=self.config.controller.ftp_user,
                                       ftp_password=self.config.controller.ftp_password, timeout_s=10.0)
         self.client.connect()
-        with_cell_limits(self.client, self.config)
+        self.limits = with_cell_limits(self.client, self.config)
         self.controller = ControllerLink(self.client, self.config.safety.poll_s)
         self.twin = TwinLink(self.session, Keys(self.config.cell))
 

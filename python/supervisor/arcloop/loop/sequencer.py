@@ -61,6 +61,7 @@ class Daemon(Protocol):
     def speed_plan(self, request: dict[str, Any]) -> dict[str, Any]: ...
     def begin_layer(self, layer: dict[str, Any]) -> dict[str, Any]: ...
     def heights(self, layer: int, timeout_s: float) -> dict[str, Any] | None: ...
+    def wait_heights(self, layer: int, timeout_s: float) -> bool: ...
 
 
 class Twin(Protocol):
@@ -203,21 +204,13 @@ class Sequencer:
             return streams(running) if streams is not None else None
         return check
 
-    def _heights_wake(self, i: int) -> Callable[[float], bool] | None:
-        """The job watch's wake for layer ``i``'s weld job: waits up to s for the layer's heights (None: a
-        daemon that cannot say): the watch's next poll comes when the heights are in, not up to poll_s later."""
-        wait = getattr(self.daemon, "wait_heights", None)
-        if wait is None:
-            return None
-        return lambda s: bool(wait(i, s))
-
     def _run_job(self, i: int, name: str, written: WrittenJob, what: str, watch_streams: bool) -> JobVerdict:
         fname = next((f for f in written.files if f.upper() == f"{name.upper()}.JBI"), None)
         if fname is None:
             raise Paused(f"layer {i}: job {name} is not among the layer's files: nothing was started")
         end = end_line_of(written.files[fname], name)
         # the weld job: the daemon's heights (it saw the job end in the state stream) bring the next poll forward
-        wake = self._heights_wake(i) if watch_streams else None
+        wake = (lambda s: bool(self.daemon.wait_heights(i, s))) if watch_streams else None
         verdict = self.controller.run_job(name, end, self.s.job_timeout_s, self._health(watch_streams), wake)
         self.store.event("job_verdict", f"{what} job {name}: {'ran to its END' if verdict.ok else verdict.reason}",
                          layer=i, data=verdict.as_dict())

@@ -23,7 +23,7 @@ import sqlite3
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -57,10 +57,13 @@ class StoreError(RuntimeError):
     pass
 
 
+def _floats(values: Iterable[Any]) -> np.ndarray:
+    """float64 of stored values, NaN for a NULL (SQLite) or null (JSON)."""
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
 def _arr(text: str | None) -> np.ndarray | None:
-    if text is None:
-        return None
-    return np.array([np.nan if v is None else v for v in json.loads(text)], dtype=float)
+    return None if text is None else _floats(json.loads(text))
 
 
 def _json_list(a: Any) -> str:
@@ -304,9 +307,8 @@ class BuildStore:
     def heights(self, layer: int) -> dict[str, np.ndarray]:
         rows = self._db.execute("SELECT segment, height_mm, error_mm, count, spread_mm FROM heights "
                                 "WHERE layer = ? ORDER BY segment", (layer,)).fetchall()
-        f = lambda j: np.array([np.nan if r[j] is None else r[j] for r in rows], dtype=float)  # noqa: E731
-        return {"height_mm": f(1), "error_mm": f(2), "count": np.array([r[3] for r in rows], dtype=int),
-                "spread_mm": f(4)}
+        return {"height_mm": _floats(r[1] for r in rows), "error_mm": _floats(r[2] for r in rows),
+                "count": np.array([r[3] for r in rows], dtype=int), "spread_mm": _floats(r[4] for r in rows)}
 
     def measured_layers(self, upto: int) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
         """(layer, v_cmd, height_mm, error_mm) of layers 0..upto-1 that have commanded speeds and heights, in
@@ -329,8 +331,7 @@ class BuildStore:
             for j, v in speeds.items():
                 r = rows.get(j)
                 if r:   # a layer without heights yet is read again next time
-                    known[j] = (v, np.array([np.nan if x[0] is None else x[0] for x in r], dtype=float),
-                                np.array([np.nan if x[1] is None else x[1] for x in r], dtype=float))
+                    known[j] = (v, _floats(x[0] for x in r), _floats(x[1] for x in r))
         return [(j, *known[j]) for j in range(upto) if j in known]
 
     def twin_state(self) -> tuple[int, bytes] | None:
