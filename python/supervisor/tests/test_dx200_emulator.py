@@ -645,3 +645,15 @@ def test_a_dwell_runs_faster_in_longer_steps_and_the_controller_times_stay(tmp_p
     assert set(gaps(packets1, False)) == {12.0}      # the welding after the dwell: the usual steps
     with pytest.raises(ValueError, match="dwell_time_scale"):
         Dx200Emulator(time_scale=20.0, dwell_time_scale=10.0)
+
+
+def test_the_stream_decimates_to_the_daemons_joint_gap_at_most(tmp_path):
+    """Above max_packet_rate_hz the clock puts several 4 ms ticks into one step, but never more than
+    MAX_STEP_TICKS (52 ms: the daemon interpolates the joints across 0.1 s at most): at a high time scale the
+    packets keep their controller-time spacing and come faster in wall time instead."""
+    from arcloop.twin.dx200.state_stream import MAX_STEP_TICKS, TICK_S
+
+    assert MAX_STEP_TICKS * TICK_S < 0.1
+    for time_scale, ticks in ((4.0, 1), (40.0, 5), (100.0, 13), (400.0, MAX_STEP_TICKS), (1000.0, MAX_STEP_TICKS)):
+        emu = Dx200Emulator(time_scale=time_scale, max_packet_rate_hz=2000.0, jobs_dir=tmp_path / "JOB")
+        assert emu._clock.dt == pytest.approx(ticks * TICK_S), time_scale

@@ -283,10 +283,7 @@ class TwinCell:
         # An interpass wait is a TIMER with the arc off: the controller only counts. The twin lets that
         # pass faster (the part cools by its controller time all the same; the camera streams at the rate
         # the daemon set for no armed layer); the speed-up counts arc-on and motion time only.
-        # The state stream's packets at most 52 ms of controller time apart at any time scale (13 ticks;
-        # the daemon interpolates the joints across gaps up to 0.1 s): its wall rate grows with the scale.
         self.emu = Dx200Emulator(host=ctl.host, state_to=state_to, time_scale=settings.time_scale,
-                                 max_packet_rate_hz=max(2000.0, 20.0 * settings.time_scale),
                                  ftp_user=ctl.ftp_user, ftp_password=ctl.ftp_password,
                                  dwell_time_scale=settings.time_scale * settings.dwell_speedup)
         # Where the camera robot was left: the twin starts it at the plan's first camera pose; from there

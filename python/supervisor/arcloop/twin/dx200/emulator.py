@@ -79,7 +79,8 @@ class Dx200Emulator:
             default: the torch-TCP chord from the core's kinematics (:class:`CellKinematics`).
         validation: how uploaded / started jobs are validated (default: controller bounds, URDF limits).
         limits: machine limits (velocity limits for VJ); default :func:`load_machine_limits`.
-        max_packet_rate_hz: wall-clock cap of the UDP stream (packets are decimated above it).
+        max_packet_rate_hz: wall-clock cap of the UDP stream (packets are decimated above it, to at most
+            52 ms of controller time between two: state_stream.MAX_STEP_TICKS).
         interpolation: "tcp": MOVL/SMOVL move the torch TCP on a straight line (:class:`TcpLinearPath`);
             "joint": linear in joint space.
         command_timeout_s: a command connection idle this long is closed.

@@ -71,18 +71,15 @@ class MotionPlanner:
         self.limits = limits
         self.segment_length = segment_length
         self.tcp_path = tcp_path
-        # per job: (the job, whether it moves the MA1440, whether it has a group of several machines): its
-        # header read once, not again for every motion instruction (the job is kept: its id stays its own)
-        self._groups: dict[int, tuple[Job, bool, bool]] = {}
+        # the last job planned: (it, whether it moves the MA1440, whether a group has several machines); its
+        # header read once, not again for every motion instruction of it
+        self._groups: tuple[Job, bool, bool] | None = None
 
     def _job_groups(self, job: Job) -> tuple[bool, bool]:
         """(moves_robot2(job), any control group with several machines) of ``job``."""
-        hit = self._groups.get(id(job))
-        if hit is None or hit[0] is not job:
-            if len(self._groups) > 64:
-                self._groups.clear()
-            hit = self._groups[id(job)] = (job, moves_robot2(job), any(len(g) > 1 for g in job.groups))
-        return hit[1], hit[2]
+        if self._groups is None or self._groups[0] is not job:
+            self._groups = (job, moves_robot2(job), any(len(g) > 1 for g in job.groups))
+        return self._groups[1], self._groups[2]
 
     def _target(self, job: Job, name: str) -> tuple[str, np.ndarray]:
         """("robot" | "robot2" | "station", joints in rad) of a position of ``job``."""
@@ -135,14 +132,15 @@ class MotionPlanner:
         else:  # MOVL / SMOVL
             v = m.speed or 0.0
             coordinated = grouped and any(t.startswith("EC") for t in m.targets)
-            if self.tcp_path is not None and self.segment_length == self.tcp_path.kinematics.segment_length:
-                # the path's end poses give the length too (segment_length's own formula): two poses, not four
+            if self.tcp_path is not None:
                 try:
                     path = self.tcp_path.prepare(rq0, rq1, sq0, sq1, coordinated)
-                    length = float(np.linalg.norm(path.X1[:3, 3] - path.X0[:3, 3]))
-                except Exception:  # kinematics refused the poses: measured below, joint interpolation
-                    path = None
-            if path is None:
+                except Exception:  # kinematics refused the poses: joint interpolation for this step
+                    log.exception("TCP path of line %d failed; joint interpolation", inst.index)
+            if path is not None and self.segment_length == self.tcp_path.kinematics.segment_length:
+                # the path's end poses are the ones segment_length measures: its length without them again
+                length = float(np.linalg.norm(path.X1[:3, 3] - path.X0[:3, 3]))
+            else:
                 length = float(self.segment_length(rq0, rq1, sq0, sq1, coordinated=coordinated))
             t_robot = length / v if v > 0 else 0.0
             t_station = 0.0
@@ -150,11 +148,8 @@ class MotionPlanner:
                 t_station = self._joint_time(sq1 - sq0, st_vj, "D500B")
             duration, speed = max(t_robot, t_station), v
         step = Step(job.name, inst.index, step_no, m.op, duration, length, speed, rq0, rq1, sq0, sq1)
-        if m.op != "MOVJ" and self.tcp_path is not None and length > 1e-6:
-            try:
-                step.path = path if path is not None else self.tcp_path.prepare(rq0, rq1, sq0, sq1, coordinated)
-            except Exception:  # kinematics refused the poses: joint interpolation for this step
-                log.exception("TCP path of line %d failed; joint interpolation", inst.index)
+        if length > 1e-6:
+            step.path = path   # None for a MOVJ: joint interpolation
         return step
 
     def _robot2_motion(self, job: Job, inst: Instruction, step_no: int, rq: np.ndarray, sq: np.ndarray,

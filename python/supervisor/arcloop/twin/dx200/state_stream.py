@@ -4,7 +4,8 @@ Controller time advances in ticks of 4 ms (250 Hz at ``time_scale`` 1), paced ag
 each tick the job interpreter runs and one packet goes to ``state_to`` carrying the exact state at its
 sample time (its clock word is controller time in ms), so the stream is deterministic whatever the
 host's scheduling. Above ``max_packet_rate_hz`` of wall time several ticks go into one step and only its
-last state is sent (the stream is decimated). Progress samples go to the listeners once per step. While
+last state is sent (the stream is decimated), up to :data:`MAX_STEP_TICKS` (52 ms, under the daemon's 0.1 s
+joint gap): above time scale ~160 the packets then come faster than ``max_packet_rate_hz``. Progress samples go to the listeners once per step. While
 the controller only counts a TIMER down with the arc off (a dwell), the clock may run at
 ``dwell_time_scale`` instead (the twin's interpass waits: controller time, packets and frames as ever, in
 less wall time).
@@ -36,6 +37,9 @@ from arcloop.twin.dx200.state_packet import PacketEncoder
 log = logging.getLogger("arcloop.twin.dx200.state_stream")
 
 TICK_S = 1.0 / dx.STATE_RATE_HZ
+#: a motion step's ticks at most (52 ms of controller time): the daemon interpolates the joints between two
+#: packets at most 0.1 s apart (its max_gap), so the decimation stops there and the wall rate grows instead
+MAX_STEP_TICKS = 13
 #: wall seconds after a START by name that a dwell keeps the usual pace unless a status read has seen the job
 #: running (ControllerState.run_seen): a job polled by nobody still gets its faster dwell
 DWELL_UNSEEN_WALL_S = 0.05
@@ -82,7 +86,7 @@ class StateClock:
         self.time_scale = time_scale
         self.state_to = state_to
         self.max_packet_rate_hz = max_packet_rate_hz
-        ticks_per_step = max(1, math.ceil(dx.STATE_RATE_HZ * time_scale / max_packet_rate_hz))
+        ticks_per_step = max(1, min(math.ceil(dx.STATE_RATE_HZ * time_scale / max_packet_rate_hz), MAX_STEP_TICKS))
         self.dt = TICK_S * ticks_per_step    # controller time per step
         #: controller seconds per wall second while the controller only counts a TIMER down with the arc
         #: off (a dwell: nothing moves, nothing welds; the twin: an interpass wait need not cost its wall
