@@ -5,7 +5,7 @@ surface, the arc point), the render into the frame message, and the state packet
 
 A TwinCell (the demonstration tube, config/cell.yaml, no Zenoh session: the messages are made and
 dropped, nothing is published; the state stream to a socket on 127.0.0.1) runs one layer's weld job through its own FTP and command servers at
-time scale 1000 (the clock runs as fast as the host lets it); the figure is the process's CPU seconds
+time scale 1000 (the clock runs as fast as the host lets it; ``--time-scale 100``: the demo's); the figure is the process's CPU seconds
 (time.process_time: user + system, every thread) per frame taken. Current: ``renderer auto`` (the C++
 core: core.TwinArcScene, IrRasterizer.render_message); baseline, in the same run: ``renderer python``
 (the NumPy reference renderer and the NumPy geometry through single core calls, the path the core
@@ -37,10 +37,11 @@ from arcloop.twin.cell import TwinCell, TwinSettings  # noqa: E402
 from arcloop.twin.plant import default_plant_params  # noqa: E402
 
 
-def one_run(plan, cfg, layer: int, renderer: str, state_to: tuple[str, int]) -> tuple[float, int, float]:
+def one_run(plan, cfg, layer: int, renderer: str, state_to: tuple[str, int],
+            time_scale: float = 1000.0) -> tuple[float, int, float]:
     """(CPU s per frame, frames, controller s) of one weld job on a fresh TwinCell."""
     cell = TwinCell(cfg, plan, default_plant_params(), None, state_to,
-                    TwinSettings(time_scale=1000.0, seed=3, renderer=renderer))
+                    TwinSettings(time_scale=time_scale, seed=3, renderer=renderer))
     written = write_layer_job(layer_job_from_plan(plan, layer), WriterConfig(v_min_mm_s=3.0, v_max_mm_s=17.0))
     cell.emu.start()
     cell.emu.instants = cell     # the camera on the clock, as TwinCell.start attaches it (no session here)
@@ -67,6 +68,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--layer", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--time-scale", type=float, default=1000.0,
+                    help="the clock's bound (1000: as fast as the host lets it; 100: the demo's)")
     args = ap.parse_args()
     plan = planner.plan_part(planner.load_part(REPO / "config/parts/bent_tube_45_lab_seam.yaml"),
                              load_process(REPO / "config/process/er4043_160ipm_hot.yaml"))
@@ -79,10 +82,11 @@ def main() -> int:
         sink.bind(("127.0.0.1", 0))
         for _ in range(args.repeats):
             for renderer in ("auto", "python"):
-                per_frame, frames, sim = one_run(plan, cfg, args.layer, renderer, sink.getsockname())
+                per_frame, frames, sim = one_run(plan, cfg, args.layer, renderer, sink.getsockname(), args.time_scale)
                 runs[renderer].append(per_frame)
     cur, base = statistics.median(runs["auto"]), statistics.median(runs["python"])
-    print(f"twin frame (layer {args.layer}'s weld job, {frames} frames over {sim:.1f} controller s, time scale 1000): "
+    print(f"twin frame (layer {args.layer}'s weld job, {frames} frames over {sim:.1f} controller s, time scale "
+          f"{args.time_scale:g}): "
           f"C++ core {cur * 1e3:.3f} ms CPU per frame; baseline, the NumPy reference renderer and geometry "
           f"{base * 1e3:.3f} ms -> {base / cur:.2f}x; {1.0 / (cur * 30.0):.0f}x real time for the twin alone at "
           f"30 fps (medians of {args.repeats})")
